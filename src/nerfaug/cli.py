@@ -14,7 +14,7 @@ import sys
 GROUPS: dict[str, tuple[str, str]] = {
     "sim": ("nerfaug.sim.commands", "the MuJoCo lab: record demos, capture objects, ground truth, preview"),
     "object": ("nerfaug.nerf.commands", "object NeRF: train, render, evaluate"),
-    "erase": ("nerfaug.segment.commands", "erase the original object from demos (masks + background fill)"),
+    "erase": ("nerfaug.augment.erase_commands", "erase the original object from demos (masks + background fill)"),
     "augment": ("nerfaug.augment.commands", "render a novel object into demos at every frame's pose"),
     "policy": ("nerfaug.policy.commands", "behaviour-cloning policy: train, evaluate"),
     "bench": ("nerfaug.bench.commands", "benchmarks that print and save figures"),

@@ -1,0 +1,78 @@
+"""The augment stage's one flat config (its field docstrings are `nerfaug augment --help`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from nerfaug.augment.render import RenderOptions
+
+
+@dataclasses.dataclass
+class AugmentConfig:
+    dataset: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="DEMOS")]
+    """Episode dataset with the original object (read only, never modified)."""
+    objects: Annotated[list[Path], tyro.conf.arg(name="object"), tyro.conf.UseAppendAction]
+    """One or more novel-object model directories (from `nerfaug object train`); each gets its own output dataset."""
+    erase_cache: Path
+    """Erase cache of this dataset (from `nerfaug erase`): object-free frames, masks, object trajectory."""
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))]
+    """Output folder; one dataset per novel object is written to OUT/<object name>/."""
+    workers: int = 1
+    """Episodes rendered in parallel processes; torch threads are split between them."""
+    torch_threads: int = 0
+    """Threads per worker (0: cores / workers)."""
+    device: str = "cpu"
+    """Torch device for rendering and compositing, e.g. cpu or cuda."""
+    noise_seed: int = 0
+    """Seed of the per-time-step pose noise (recorded in the output's provenance)."""
+    noise_t_m: float = 0.002
+    """Per-step translation noise sigma in metres (paper: small noise each time step)."""
+    noise_r_deg: float = 0.5
+    """Per-step rotation noise sigma in degrees."""
+    shadow: bool = True
+    """Draw a soft contact shadow on the support plane under the novel object."""
+    shadow_strength: float = 0.35
+    """Darkening at the centre of the contact shadow (0..1)."""
+    jitter: float = 0.0
+    """Colour jitter of the novel object per episode (0 = off; 0.2 = +-20% brightness/contrast/saturation)."""
+    align_grasp_height: bool = False
+    """Lift a shorter novel object into the fingers at the grasp (needs the original object's height)."""
+    original_height_m: float = 0.0
+    """Height of the original object in metres for grasp-height alignment (0: read from the erase cache)."""
+    never_grasped: bool = False
+    """The swapped object is static and never grasped (serve_on_plate's plate): no episode is skipped for lack of a grasp."""
+
+    def __post_init__(self) -> None:
+        if not self.objects:
+            raise ValueError("augment: give at least one --object MODEL directory")
+        if self.workers < 1:
+            raise ValueError(f"augment: --workers must be >= 1, got {self.workers}")
+        if self.noise_t_m < 0 or self.noise_r_deg < 0:
+            raise ValueError("augment: noise sigmas must be >= 0")
+        if not 0 <= self.shadow_strength <= 1:
+            raise ValueError(f"augment: --shadow-strength must be in [0, 1], got {self.shadow_strength}")
+        if not 0 <= self.jitter < 1:
+            raise ValueError(f"augment: --jitter must be in [0, 1), got {self.jitter}")
+        for p in [self.dataset, self.erase_cache, *self.objects]:
+            if not Path(p).exists():
+                raise FileNotFoundError(f"augment: {p} does not exist")
+        if Path(self.out).resolve() == Path(self.dataset).resolve():
+            raise ValueError("augment: --out must differ from the input dataset (the input is never modified)")
+
+    def render_options(self) -> RenderOptions:
+        import math
+
+        return RenderOptions(
+            noise_t_m=self.noise_t_m,
+            noise_r_rad=math.radians(self.noise_r_deg),
+            shadow=self.shadow,
+            shadow_strength=self.shadow_strength,
+            jitter=self.jitter,
+            align_grasp_height=self.align_grasp_height,
+            original_height_m=self.original_height_m or None,
+            device=self.device,
+        )

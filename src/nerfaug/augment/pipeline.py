@@ -1,0 +1,146 @@
+"""`nerfaug augment`: draw each novel object into every episode and write one new dataset per object.
+
+Resumable at episode granularity (the dataset writer renames each finished episode into place), deterministic
+(per-episode noise seeds), parallel over episodes in worker processes that share the cores without
+oversubscribing them. The input dataset and the erase cache are only read.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import torch
+
+import nerfaug
+from nerfaug.augment.config import AugmentConfig
+from nerfaug.augment.render import RenderOptions, episode_seed, render_episode
+from nerfaug.data.episodes import DatasetReader, DatasetWriter, Episode
+
+_W: dict = {}  # per-process state: reader, cache, model (loaded once per worker)
+
+
+def _open_state(cfg: AugmentConfig, model_path: str) -> dict:
+    from nerfaug.augment.erase import EraseCache
+    from nerfaug.nerf import ObjectModel
+
+    return {
+        "reader": DatasetReader(cfg.dataset),
+        "cache": EraseCache(cfg.erase_cache),
+        "model": ObjectModel.load(model_path, device=cfg.device),
+    }
+
+
+def _init_worker(cfg: AugmentConfig, model_path: str, threads: int) -> None:
+    torch.set_num_threads(threads)
+    _W.clear()
+    _W.update(_open_state(cfg, model_path))
+
+
+def _needs_grasp_but_none(events, cfg: AugmentConfig) -> bool:
+    return not cfg.never_grasped and not any(_attached(e) for e in events)
+
+
+def _attached(e) -> bool:
+    return bool(e["attached"] if isinstance(e, dict) else e.attached)
+
+
+def augment_one(i: int, out_root: str, meta, opts: RenderOptions, cfg: AugmentConfig, object_name: str) -> dict:
+    """Render and write episode i; returns a small record (index, frames, seconds, or why it was skipped)."""
+    reader, cache, model = _W["reader"], _W["cache"], _W["model"]
+    t0 = time.perf_counter()
+    ep = reader.load(i)
+    entry = cache.load(i)
+    if _needs_grasp_but_none(entry.get("grasp_events", []), cfg):
+        return {"index": i, "skipped": "no grasp of the object detected in the gripper-opening signal"}
+    frames, masks = render_episode(model, meta, ep, entry, opts, episode_seed(cfg.noise_seed, i, object_name))
+    extras = dict(ep.extras)
+    extras.update({f"mask_novel_{cam}": m for cam, m in masks.items()})
+    new_ep = dataclasses.replace(ep, frames=frames, extras=extras)
+    DatasetWriter(out_root, meta).add(new_ep, index=i)
+    return {"index": i, "frames": int(len(ep.actions)), "seconds": time.perf_counter() - t0}
+
+
+def _out_meta(reader: DatasetReader, cfg: AugmentConfig, model, model_path: str, cache) -> object:
+    prov = {
+        "stage": "augment",
+        "code_version": nerfaug.__version__,
+        "source_dataset": str(Path(cfg.dataset).resolve()),
+        "source_hash": reader.hash(),
+        "object_model": str(Path(model_path).resolve()),
+        "object_model_hash": model.content_hash(),
+        "erase_cache_key": cache.key,
+        "noise_seed": cfg.noise_seed,
+        "options": dataclasses.asdict(cfg.render_options()),
+    }
+    extra = dict(reader.meta.extra)
+    extra["provenance"] = prov
+    extra["original_object_name"] = reader.meta.object_name
+    return dataclasses.replace(reader.meta, object_name=model.name, extra=extra)
+
+
+def _write_json_atomic(path: Path, obj) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
+
+
+def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
+    """Augment every episode with one novel object; returns a summary dict."""
+    state = _open_state(cfg, model_path)
+    reader, cache, model = state["reader"], state["cache"], state["model"]
+    cache.check_matches(reader)
+    model.check_compatible(reader.meta)
+    meta = _out_meta(reader, cfg, model, model_path, cache)
+    out_root = Path(cfg.out) / model.name
+    writer = DatasetWriter(out_root, meta)  # validates/creates meta; resumes when it matches
+    todo = [i for i in reader.indices if i not in set(writer.indices)]
+    opts = cfg.render_options()
+    records, t_start = [], time.perf_counter()
+    task = progress.add_task(f"augment {model.name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
+    workers = min(cfg.workers, max(1, len(todo)))
+    if workers <= 1:
+        _W.clear()
+        _W.update(state)
+        torch.set_num_threads(cfg.torch_threads or max(1, os.cpu_count() or 1))
+        for i in todo:
+            records.append(augment_one(i, str(out_root), meta, opts, cfg, model.name))
+            progress and progress.advance(task)
+    else:
+        threads = cfg.torch_threads or max(1, (os.cpu_count() or 1) // workers)
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(workers, mp.get_context("spawn"), _init_worker, (cfg, model_path, threads)) as pool:
+            futs = [pool.submit(augment_one, i, str(out_root), meta, opts, cfg, model.name) for i in todo]
+            for f in as_completed(futs):
+                records.append(f.result())
+                progress and progress.advance(task)
+    skipped = [r for r in records if "skipped" in r]
+    if skipped:
+        _write_json_atomic(out_root / "skipped.json", skipped)
+    done = [r for r in records if "frames" in r]
+    return {
+        "object": model.name,
+        "out": str(out_root),
+        "episodes_written": len(done),
+        "episodes_already_done": len(reader.indices) - len(todo),
+        "skipped": skipped,
+        "frames": sum(r["frames"] for r in done),
+        "seconds": time.perf_counter() - t_start,
+    }
+
+
+def run_augment(cfg: AugmentConfig) -> list[dict]:
+    """All novel objects of one run; they share the erase cache (computed once per task)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    cols = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+    with Progress(*cols) as progress:
+        return [augment_object(cfg, str(p), progress) for p in cfg.objects]
+
+
+__all__ = ["AugmentConfig", "run_augment", "augment_object", "Episode"]

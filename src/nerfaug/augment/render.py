@@ -1,0 +1,113 @@
+"""Render one episode with a novel object: pose chain -> noise -> NeRF render -> composite (eq. 1-4)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from nerfaug.augment import composite as C
+from nerfaug.augment.trajectory import camera_poses
+from nerfaug.geometry import pose_chain
+from nerfaug.geometry.se3 import inv_T, make_T
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderOptions:
+    """What happens to each frame; a subset of AugmentConfig, passed to workers."""
+
+    noise_t_m: float = 0.002
+    noise_r_rad: float = 0.01
+    shadow: bool = True
+    shadow_strength: float = 0.35
+    jitter: float = 0.0
+    align_grasp_height: bool = False
+    original_height_m: float | None = None
+    chunk_frames: int = 16
+    device: str = "cpu"
+
+
+def align_grasp_height(
+    T_world_obj: np.ndarray, T_world_gripper: np.ndarray, events, original_height_m: float, novel_height_m: float
+) -> np.ndarray:
+    """Lift a shorter novel object into the fingers at each grasp.
+
+    The demo's gripper closes at a height h on the original object (height H). The novel object (height H') is
+    gripped at the same relative height, h' = min(h, min(h / H, 0.9) * H'), which can only move it
+    *up* into the fingers: lowering it would push it into the table, since the trajectory is fixed. While held the
+    object is raised by h - h' in its own z; after the release the chain's pose stands (settled on the plane).
+    """
+    T_wo = T_world_obj.copy()
+    for ev in events:
+        if not ev.attached:
+            continue
+        t0, t1 = ev.t_grasp, ev.t_release
+        h = float((inv_T(T_wo[t0]) @ T_world_gripper[t0])[2, 3])
+        frac = min(max(h, 0.0) / original_height_m, 0.9)
+        lift = max(h - frac * novel_height_m, 0.0)
+        if lift <= 0:
+            continue
+        raise_obj = make_T(np.eye(3), [0.0, 0.0, lift])
+        T_wo[t0:t1] = T_wo[t0:t1] @ raise_obj
+    return T_wo
+
+
+def episode_seed(noise_seed: int, episode_index: int, object_name: str) -> int:
+    """Deterministic per (seed, episode, object): a rerun or another worker draws the same noise."""
+    return int(np.random.SeedSequence([noise_seed, episode_index, sum(map(ord, object_name))]).generate_state(1)[0])
+
+
+def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions, seed: int) -> tuple[dict, dict]:
+    """-> (frames {cam: uint8 [T, H, W, 3]}, masks {cam: uint8 [T, H, W]} of the drawn novel object)."""
+    rng = np.random.default_rng(seed)
+    T_wo = np.asarray(cache_entry["T_world_obj"], dtype=np.float64)
+    events = cache_entry.get("grasp_events", [])
+    if opts.align_grasp_height and opts.original_height_m:
+        T_wo = align_grasp_height(T_wo, episode.T_world_gripper, events, opts.original_height_m, model.height_m)
+    poses = camera_poses(meta, episode.T_world_gripper)
+    jit = _jitter_factors(rng, opts.jitter)
+    frames, masks = {}, {}
+    dev = torch.device(opts.device)
+    for cam in meta.cameras:
+        T_oc = pose_chain.T_obj_cam(T_wo, poses[cam.name])
+        if opts.noise_t_m > 0 or opts.noise_r_rad > 0:
+            T_oc = pose_chain.add_pose_noise(T_oc, rng, opts.noise_t_m, opts.noise_r_rad)
+        bg = cache_entry["object_free"][cam.name]
+        occ = cache_entry.get("mask_gripper", {}).get(cam.name)
+        frames[cam.name], masks[cam.name] = _render_camera(
+            model, cam.intrinsics, T_oc, poses[cam.name], T_wo, bg, occ, meta.support_z, opts, jit, dev
+        )
+    return frames, masks
+
+
+def _jitter_factors(rng: np.random.Generator, s: float) -> tuple[float, float, float, float]:
+    if s <= 0:
+        return (1.0, 1.0, 1.0, 0.0)
+    u = rng.uniform(-1, 1, 4)
+    return (1 + s * u[0], 1 + s * u[1], 1 + s * u[2], 0.1 * s * u[3])
+
+
+def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, support_z, opts, jit, dev):
+    T = len(T_oc)
+    out = np.empty_like(bg_u8)
+    mask_out = np.empty(bg_u8.shape[:3], dtype=np.uint8)
+    K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float64, device=dev)
+    half_xy = tuple(float(v) for v in model.half_extent_xy_m)
+    for s in range(0, T, opts.chunk_frames):
+        e = min(T, s + opts.chunk_frames)
+        with torch.no_grad():
+            rgb, alpha, _ = model.render(intr, torch.tensor(T_oc[s:e], dtype=torch.float32, device=dev))
+        rgb = rgb.to(dev, torch.float32)
+        if jit != (1.0, 1.0, 1.0, 0.0):
+            rgb = C.color_jitter(rgb, *jit)
+        bg = torch.from_numpy(bg_u8[s:e]).to(dev).float() / 255.0
+        occ = None if occ_u8 is None else torch.from_numpy(occ_u8[s:e]).to(dev).float() / 255.0
+        if opts.shadow:
+            sh = C.contact_shadow(K_inv, torch.tensor(T_wc[s:e], device=dev), torch.tensor(T_wo[s:e], device=dev),
+                                  intr.height, intr.width, support_z, half_xy, strength=opts.shadow_strength)
+            bg = C.apply_shadow(bg, sh * (1 - alpha.to(dev)), occ)
+        img, M = C.composite(rgb, alpha.to(dev, torch.float32), bg, occ)
+        out[s:e] = (img.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
+        mask_out[s:e] = (M.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
+    return out, mask_out
