@@ -56,7 +56,7 @@ def test_intrinsics_scaled_and_dict_round_trip():
 
 @pytest.mark.parametrize(
     "kw, msg",
-    [(dict(width=0), "positive"), (dict(fx=-1.0), "focal"), (dict(dist=(0.1, 0.2)), "dist")],
+    [(dict(width=0), "positive"), (dict(fx=-1.0), "focal"), (dict(dist=(0.1, 0.2)), "dist"), (dict(cx=float("nan")), "finite")],
 )
 def test_intrinsics_bad_input(kw, msg):
     base = dict(width=8, height=8, fx=5.0, fy=5.0, cx=4.0, cy=4.0, dist=())

@@ -33,6 +33,8 @@ class Intrinsics:
             raise ValueError(f"Intrinsics: width and height must be positive, got {self.width}x{self.height}")
         if not (self.fx > 0 and self.fy > 0 and math.isfinite(self.fx) and math.isfinite(self.fy)):
             raise ValueError(f"Intrinsics: focal lengths must be positive and finite, got fx={self.fx}, fy={self.fy}")
+        if not all(math.isfinite(v) for v in (self.cx, self.cy, *self.dist)):
+            raise ValueError(f"Intrinsics: cx, cy and dist must be finite, got cx={self.cx}, cy={self.cy}, dist={self.dist}")
         if len(self.dist) not in (0, 4, 5):
             raise ValueError(f"Intrinsics: dist must be () or (k1, k2, p1, p2[, k3]), got {len(self.dist)} values")
         object.__setattr__(self, "dist", tuple(float(d) for d in self.dist))
