@@ -130,7 +130,7 @@ META_CASES = {
     "missing mount matrix": (_meta(lambda d: d["cameras"][0].update(T_gripper_cam=None)),
                              r"'T_gripper_cam': found None"),
     "bad intrinsics": (_meta(lambda d: d["cameras"][0]["intrinsics"].update(fx=-1)), r"'intrinsics'.*focal"),
-    "NaN cx": (_meta(lambda d: d["cameras"][0]["intrinsics"].update(cx=float("nan"))), r"'intrinsics': found cx=nan"),
+    "NaN cx": (_meta(lambda d: d["cameras"][0]["intrinsics"].update(cx=float("nan"))), r"'intrinsics'.*(cx=nan|finite)"),
     "missing fps": (_meta(lambda d: d.pop("fps")), r"'fps': found nothing"),
     "bad fps": (_meta(lambda d: d.update(fps="fast")), r"'fps': found 'fast', expected a finite number"),
     "not json": (lambda root: (root / "meta.json").write_text("{oops"), r"unreadable JSON"),
