@@ -1,0 +1,90 @@
+"""`nerfaug policy train DATASET... -o POLICY` and `nerfaug policy eval POLICY --task T --object O --trials N`."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from nerfaug.policy.evaluate import eval_seeds, evaluate
+from nerfaug.policy.train import TrainConfig, train
+
+
+@dataclass
+class EvalConfig:
+    """Evaluate a policy checkpoint in the MuJoCo lab on seeds disjoint from every recording seed."""
+
+    policy: tyro.conf.Positional[Path]
+    """Checkpoint directory written by `nerfaug policy train`."""
+    task: str = "lift_up_high"
+    """Lab task to run (see `nerfaug sim --help`)."""
+    object: str = ""
+    """Object to place in the scene (default: the task's original object)."""
+    trials: int = 50
+    """Number of trials (one seed each)."""
+    seed_offset: int = 0
+    """Seeds are 1_000_000 + seed_offset + i; change the offset for independent repeat evaluations."""
+    max_steps: int = 0
+    """Cap on steps per trial (0 = the task's own horizon)."""
+    device: str = "cpu"
+    """torch device for the policy."""
+    threads: int = 0
+    """torch.set_num_threads on CPU (0 = leave torch's default)."""
+    output: Path | None = None
+    """Write the result JSON here (default: POLICY/eval_<task>_<object>.json)."""
+
+    def __post_init__(self) -> None:
+        for name, ok, expected in [("trials", self.trials >= 1, ">= 1"), ("seed_offset", self.seed_offset >= 0, ">= 0"),
+                                   ("max_steps", self.max_steps >= 0, ">= 0 (0 = task horizon)"),
+                                   ("threads", self.threads >= 0, ">= 0")]:
+            if not ok:
+                raise ValueError(f"EvalConfig.{name}: found {getattr(self, name)!r}, expected {expected}")
+
+
+def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
+    """Load the checkpoint, run cfg.trials trials in the lab, print and save the success rate with its 95% CI."""
+    import torch
+
+    from nerfaug.policy.checkpoint import load_policy, read_config
+
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    policy = load_policy(cfg.policy, cfg.device)
+    make_env = lab_env_factory(read_config(cfg.policy), cfg.task, cfg.object or None)
+    seeds = eval_seeds(cfg.trials, cfg.seed_offset)
+    result = evaluate(policy, make_env, seeds, cfg.max_steps or None)
+    result.update({"policy": str(cfg.policy), "task": cfg.task, "object": cfg.object})
+    lo, hi = result["ci95"]
+    print(f"{cfg.task} / {cfg.object or 'original object'}: success {result['successes']}/{result['trials']} = "
+          f"{result['success_rate']:.0%} (95% Wilson CI {lo:.0%}-{hi:.0%})")
+    out = cfg.output or cfg.policy / f"eval_{cfg.task}_{cfg.object or 'original'}.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def lab_env_factory(checkpoint_config: dict, task: str, obj: str | None):
+    """make_env(seed) for the MuJoCo lab with the checkpoint's cameras (intrinsics from its training data).
+
+    Only this command wrapper imports the lab; the library (`evaluate`) takes any env factory.
+    """
+    from nerfaug.geometry.camera import Intrinsics
+    from nerfaug.sim.env import LabEnv
+
+    cams = checkpoint_config["spec"]["cameras"]
+    specs = {c["name"]: c for d in checkpoint_config["provenance"].get("datasets", []) for c in d.get("camera_specs", [])}
+    missing = [c for c in cams if c not in specs]
+    if missing:
+        raise ValueError(f"checkpoint lacks the intrinsics of cameras {missing} (trained outside `nerfaug policy train`?)")
+    intrinsics = {c: Intrinsics.from_dict(specs[c]["intrinsics"]) for c in cams}
+    return lambda seed: LabEnv(task, obj, cameras=intrinsics, seed_split="eval")  # scene compiled once, cached
+
+
+def run_train(cfg: Annotated[TrainConfig, tyro.conf.OmitArgPrefixes]) -> Path:
+    """Train a policy (see TrainConfig)."""
+    return train(cfg)
+
+
+COMMANDS = {"train": run_train, "eval": run_eval}

@@ -1,0 +1,106 @@
+"""Closed-loop evaluation: run the policy in an environment for N seeds; success rate with a Wilson interval.
+
+The library never imports the simulator: `evaluate` takes `make_env(seed) -> env`, where env has
+`reset(seed) -> obs` and `step(action) -> (obs, success, done)`, obs a dict with camera name -> uint8 [H, W, 3].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable, Iterable, Protocol
+
+import numpy as np
+
+EVAL_SEED_BASE = 1_000_000
+"""Evaluation seeds start here (recording seeds stay below it), so evaluation scenes are never training scenes."""
+
+Z_95 = 1.959963984540054  # two-sided 95 % normal quantile
+
+
+class Env(Protocol):
+    def reset(self, seed: int) -> dict: ...
+
+    def step(self, action: np.ndarray) -> tuple[dict, bool, bool]: ...
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion: (centre -/+ half) with
+    centre = (p + z^2/2n) / (1 + z^2/n), half = z / (1 + z^2/n) * sqrt(p(1-p)/n + z^2/4n^2)."""
+    if trials <= 0 or not 0 <= successes <= trials:
+        raise ValueError(f"wilson_interval: need 0 <= successes <= trials and trials > 0, got {successes}/{trials}")
+    n, p = trials, successes / trials
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def eval_seeds(trials: int, offset: int = 0) -> list[int]:
+    """The evaluation seeds EVAL_SEED_BASE + offset + i, i < trials."""
+    if trials < 1 or offset < 0:
+        raise ValueError(f"eval_seeds: need trials >= 1 and offset >= 0, got trials={trials}, offset={offset}")
+    return [EVAL_SEED_BASE + offset + i for i in range(trials)]
+
+
+def run_episode(policy: Any, env: Env, seed: int, max_steps: int | None = None,
+                task: str | None = None) -> dict:
+    """One trial: reset, act until the env says done (or success, or max_steps); returns seed, success, steps."""
+    policy.reset()
+    obs = env.reset(seed)
+    success, steps = False, 0
+    while max_steps is None or steps < max_steps:
+        action = policy.select_action(obs) if task is None else policy.select_action(obs, task=task)
+        obs, success, done = env.step(action)
+        steps += 1
+        if success or done:
+            break
+    return {"seed": int(seed), "success": bool(success), "steps": steps}
+
+
+def evaluate(policy: Any, make_env: Callable[[int], Env], seeds: Iterable[int], max_steps: int | None = None,
+             task: str | None = None, progress: bool = True) -> dict:
+    """Run one trial per seed (a fresh env from make_env(seed) each) and summarise.
+
+    Returns {"success_rate", "successes", "trials", "ci95": [lo, hi], "seeds", "episodes": [...], "seconds"}.
+    A trial counts as a success as soon as the env reports success.
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("evaluate: no seeds")
+    if hasattr(policy, "eval"):
+        policy.eval()
+    episodes, t0 = [], time.monotonic()
+    with _progress(progress) as bar:
+        job = bar.add_task("evaluating", total=len(seeds), ok=0) if bar is not None else None
+        for seed in seeds:
+            env = make_env(seed)
+            try:
+                episodes.append(run_episode(policy, env, seed, max_steps, task))
+            finally:
+                close = getattr(env, "close", None)
+                if callable(close):
+                    close()
+            if bar is not None:
+                bar.update(job, advance=1, ok=sum(e["success"] for e in episodes))
+    k, n = sum(e["success"] for e in episodes), len(episodes)
+    lo, hi = wilson_interval(k, n)
+    return {"success_rate": k / n, "successes": k, "trials": n, "ci95": [lo, hi], "seeds": seeds,
+            "episodes": episodes, "seconds": round(time.monotonic() - t0, 1)}
+
+
+class _NoBar:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return _NoBar()
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("successes {task.fields[ok]}"), TimeRemainingColumn())

@@ -1,0 +1,26 @@
+from pathlib import Path
+
+import pytest
+import tyro
+
+from nerfaug.policy.commands import COMMANDS, EvalConfig
+from nerfaug.policy.train import TrainConfig
+
+
+def test_commands_and_flat_flags():
+    assert set(COMMANDS) == {"train", "eval"}
+    cfg = tyro.cli(TrainConfig, args=["d1", "d2", "-o", "out", "--steps", "5", "--image-size", "32",
+                                      "--color-jitter", "0.3", "--device", "cuda"])
+    assert cfg.datasets == (Path("d1"), Path("d2")) and cfg.output == Path("out") and cfg.steps == 5
+    assert cfg.policy.image_size == 32 and cfg.policy.color_jitter == 0.3 and cfg.device == "cuda"
+    ev = tyro.cli(EvalConfig, args=["pol", "--task", "lift_up_high", "--object", "banana", "--trials", "3"])
+    assert ev.policy == Path("pol") and ev.trials == 3 and ev.object == "banana"
+
+
+def test_config_errors_say_how_to_fix():
+    with pytest.raises(ValueError, match="TrainConfig.steps"):
+        TrainConfig(datasets=(Path("d"),), steps=0)
+    with pytest.raises(ValueError, match="one or more dataset"):
+        TrainConfig(datasets=())
+    with pytest.raises(ValueError, match="EvalConfig.trials"):
+        EvalConfig(policy=Path("p"), trials=0)

@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+import torch
+
+from nerfaug.policy import ActionNormalizer, BCPolicy, PolicyConfig, PolicySpec
+
+SMALL = dict(image_size=32, encoder_channels=(8, 16), keypoints=8, d_model=32, heads=4, layers=1, head_hidden=32,
+             chunk=3, history=2)
+
+
+def _policy(cameras, tasks=("task",), conditioning="auto", **kw):
+    torch.manual_seed(0)
+    spec = PolicySpec(list(cameras), 7, ActionNormalizer(np.zeros(7), np.ones(7)), list(tasks))
+    return BCPolicy(PolicyConfig(**{**SMALL, "task_conditioning": conditioning, **kw}), spec)
+
+
+def _batch(B, n_cam, n_task=1, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {"obs": torch.randint(0, 256, (B, 2, n_cam, 3, 32, 32), generator=g, dtype=torch.uint8),
+            "actions": torch.randn(B, 2, 3, 7, generator=g), "mask": torch.ones(B, 2, 3, dtype=torch.bool),
+            "task": torch.randint(0, n_task, (B,), generator=g)}
+
+
+@pytest.mark.parametrize("cameras", [("wrist",), ("wrist", "front")])
+@pytest.mark.parametrize("tasks,conditioning", [(("task",), "none"), (("a", "b"), "auto"), (("a",), "film")])
+def test_shapes(cameras, tasks, conditioning):
+    policy = _policy(cameras, tasks, conditioning)
+    assert policy.film == (conditioning != "none")
+    batch = _batch(4, len(cameras), len(tasks))
+    assert policy.predict(batch["obs"], batch["task"]).shape == (4, 2, 3, 7)
+    loss, metrics = policy(batch)
+    assert loss.ndim == 0 and torch.isfinite(loss) and set(metrics) >= {"loss", "l1_next_action"}
+    loss.backward()
+    grads = [p.grad for p in policy.encoders.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    policy.reset()
+    obs = {c: np.full((48, 48, 3), 100, np.uint8) for c in cameras}  # resized to image_size inside
+    for _ in range(3):
+        a = policy.select_action(obs, task=tasks[-1])
+        assert a.shape == (7,) and a.dtype == np.float32 and np.isfinite(a).all()
+
+
+def test_task_conditioning_changes_the_prediction():
+    policy = _policy(("wrist",), ("a", "b")).eval()
+    obs = _batch(1, 1)["obs"]
+    pa, pb = (policy.predict(obs, torch.tensor([t])) for t in (0, 1))
+    assert not torch.allclose(pa, pb)
+    with pytest.raises(ValueError, match="pass task="):
+        policy.select_action({"wrist": np.zeros((32, 32, 3), np.uint8)})
+    with pytest.raises(ValueError, match="unknown"):
+        policy.select_action({"wrist": np.zeros((32, 32, 3), np.uint8)}, task="c")
+
+
+def test_attention_is_causal_over_history():
+    policy = _policy(("wrist", "front")).eval()
+    obs = _batch(2, 2)["obs"]
+    changed = obs.clone()
+    changed[:, 1] = 255 - changed[:, 1]  # a different newest observation
+    p0, p1 = policy.predict(obs), policy.predict(changed)
+    torch.testing.assert_close(p0[:, 0], p1[:, 0])  # step 0 cannot see step 1
+    assert not torch.allclose(p0[:, 1], p1[:, 1])
+
+
+def test_masked_targets_do_not_count():
+    policy = _policy(("wrist",)).eval()
+    batch = _batch(3, 1)
+    batch["mask"][:, :, 2] = False
+    loss, _ = policy(batch)
+    batch["actions"][:, :, 2] = 1e6  # only masked targets change
+    loss_changed, _ = policy(batch)
+    assert loss_changed == loss
+    batch["mask"][0, 0, 2] = True
+    assert policy(batch)[0] > 1e6
+
+
+def test_bad_inputs():
+    policy = _policy(("wrist", "front"))
+    with pytest.raises(ValueError, match=r"lacks cameras \['front'\]"):
+        policy.select_action({"wrist": np.zeros((32, 32, 3), np.uint8)})
+    with pytest.raises(ValueError, match="expected"):
+        policy.predict(torch.zeros(1, 2, 1, 3, 32, 32, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        policy.select_action({"wrist": np.zeros((32, 32, 3)), "front": np.zeros((32, 32, 3))})
+    with pytest.raises(ValueError, match="heads"):
+        PolicyConfig(d_model=30, heads=4)
+    with pytest.raises(ValueError, match="multiple of 8"):
+        PolicyConfig(image_size=36)
+    with pytest.raises(ValueError, match="exec_horizon"):
+        PolicyConfig(chunk=2, exec_horizon=3)

@@ -1,0 +1,32 @@
+import numpy as np
+import pytest
+
+from nerfaug.policy import PolicyConfig, TrainConfig, load_policy, read_config, train
+from nerfaug.policy.train import lr_factor
+
+SMALL = dict(image_size=32, encoder_channels=(8, 16), keypoints=8, d_model=32, heads=4, layers=1, head_hidden=32,
+             chunk=3)
+
+
+def test_lr_schedule_hand_values():
+    assert lr_factor(0, 100, 10) == pytest.approx(0.1)
+    assert lr_factor(9, 100, 10) == pytest.approx(1.0)
+    assert lr_factor(10, 100, 10) == pytest.approx(1.0)
+    assert lr_factor(55, 100, 10) == pytest.approx(0.01 + 0.99 * 0.5)  # half way through the cosine
+    assert lr_factor(100, 100, 10) == pytest.approx(0.01)
+
+
+def test_two_tasks_train_one_film_conditioned_policy(tmp_path, make_episodes, make_dataset):
+    a = make_dataset(tmp_path / "a", make_episodes(2, 6, 32), task="push")
+    b = make_dataset(tmp_path / "b", make_episodes(2, 6, 32, seed=1), task="lift")
+    train(TrainConfig(datasets=(a, b), output=tmp_path / "pol", policy=PolicyConfig(**SMALL, color_jitter=0.3),
+                      steps=3, batch_size=4, log_every=0), log=lambda s: None)
+    cfg = read_config(tmp_path / "pol")
+    assert cfg["spec"]["tasks"] == ["lift", "push"]
+    assert [d["task"] for d in cfg["provenance"]["datasets"]] == ["push", "lift"]
+    policy = load_policy(tmp_path / "pol")
+    assert policy.film
+    frame = np.zeros((32, 32, 3), np.uint8)
+    assert policy.select_action({"wrist": frame}, task="push").shape == (7,)
+    with pytest.raises(ValueError, match="pass task="):
+        policy.select_action({"wrist": frame})
