@@ -283,3 +283,10 @@ def test_reader_missing_dir_and_index(tmp_path, dataset):
     os.remove(root / "meta.json")
     with pytest.raises(DatasetError, match="meta.json.*no such file"):
         DatasetReader(root)
+
+
+def test_actions_only_matches_load(dataset):
+    root, episodes = dataset
+    r = DatasetReader(root)
+    for i in r.indices:
+        np.testing.assert_array_equal(r.actions(i), r.load(i).actions)

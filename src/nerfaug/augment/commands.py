@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
+import tyro
+
 from nerfaug.augment.config import AugmentConfig
 
 
-def augment(cfg: AugmentConfig) -> None:
+def augment(cfg: Annotated[AugmentConfig, tyro.conf.OmitArgPrefixes]) -> None:
     """Draw each novel object into every episode (pose chain, NeRF render, eq. 4) and write one dataset per object."""
     from rich.console import Console
     from rich.table import Table

@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 import nerfaug
+from nerfaug.augment import model_info
 from nerfaug.augment.config import AugmentConfig
 from nerfaug.augment.render import RenderOptions, episode_seed, render_episode
 from nerfaug.data.episodes import DatasetReader, DatasetWriter, Episode
@@ -25,14 +26,13 @@ _W: dict = {}  # per-process state: reader, cache, model (loaded once per worker
 
 
 def _open_state(cfg: AugmentConfig, model_path: str) -> dict:
-    from nerfaug.augment.erase import EraseCache
-    from nerfaug.nerf import ObjectModel
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.nerf.model import ObjectModel
 
-    return {
-        "reader": DatasetReader(cfg.dataset),
-        "cache": EraseCache(cfg.erase_cache),
-        "model": ObjectModel.load(model_path, device=cfg.device),
-    }
+    model = ObjectModel.load(model_path, device=cfg.device)
+    model_info.check_scale(model, model_path)
+    return {"reader": DatasetReader(cfg.dataset), "cache": EraseCache(cfg.erase_cache), "model": model,
+            "name": model_info.model_name(model, model_path)}
 
 
 def _init_worker(cfg: AugmentConfig, model_path: str, threads: int) -> None:
@@ -72,7 +72,7 @@ def _out_meta(reader: DatasetReader, cfg: AugmentConfig, model, model_path: str,
         "source_dataset": str(Path(cfg.dataset).resolve()),
         "source_hash": reader.hash(),
         "object_model": str(Path(model_path).resolve()),
-        "object_model_hash": model.content_hash(),
+        "object_model_hash": model_info.content_hash(model_path),
         "erase_cache_key": cache.key,
         "noise_seed": cfg.noise_seed,
         "options": dataclasses.asdict(cfg.render_options()),
@@ -80,7 +80,7 @@ def _out_meta(reader: DatasetReader, cfg: AugmentConfig, model, model_path: str,
     extra = dict(reader.meta.extra)
     extra["provenance"] = prov
     extra["original_object_name"] = reader.meta.object_name
-    return dataclasses.replace(reader.meta, object_name=model.name, extra=extra)
+    return dataclasses.replace(reader.meta, object_name=model_info.model_name(model, model_path), extra=extra)
 
 
 def _write_json_atomic(path: Path, obj) -> None:
@@ -94,28 +94,28 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     state = _open_state(cfg, model_path)
     reader, cache, model = state["reader"], state["cache"], state["model"]
     cache.check_matches(reader)
-    model.check_compatible(reader.meta)
+    name = state["name"]
     meta = _out_meta(reader, cfg, model, model_path, cache)
-    out_root = Path(cfg.out) / model.name
+    out_root = Path(cfg.out) / name
     writer = DatasetWriter(out_root, meta)  # validates/creates meta; resumes when it matches
     todo = [i for i in reader.indices if i not in set(writer.indices)]
     opts = cfg.render_options()
     records, t_start = [], time.perf_counter()
-    task = progress.add_task(f"augment {model.name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
+    task = progress.add_task(f"augment {name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
     workers = min(cfg.workers, max(1, len(todo)))
     if workers <= 1:
         _W.clear()
         _W.update(state)
         torch.set_num_threads(cfg.torch_threads or max(1, os.cpu_count() or 1))
         for i in todo:
-            records.append(augment_one(i, str(out_root), meta, opts, cfg, model.name))
+            records.append(augment_one(i, str(out_root), meta, opts, cfg, name))
             progress and progress.advance(task)
     else:
         threads = cfg.torch_threads or max(1, (os.cpu_count() or 1) // workers)
         import multiprocessing as mp
 
         with ProcessPoolExecutor(workers, mp.get_context("spawn"), _init_worker, (cfg, model_path, threads)) as pool:
-            futs = [pool.submit(augment_one, i, str(out_root), meta, opts, cfg, model.name) for i in todo]
+            futs = [pool.submit(augment_one, i, str(out_root), meta, opts, cfg, name) for i in todo]
             for f in as_completed(futs):
                 records.append(f.result())
                 progress and progress.advance(task)
@@ -124,7 +124,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
         _write_json_atomic(out_root / "skipped.json", skipped)
     done = [r for r in records if "frames" in r]
     return {
-        "object": model.name,
+        "object": name,
         "out": str(out_root),
         "episodes_written": len(done),
         "episodes_already_done": len(reader.indices) - len(todo),

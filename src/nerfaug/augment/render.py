@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from nerfaug.augment import composite as C
+from nerfaug.augment import model_info
 from nerfaug.augment.trajectory import camera_poses
 from nerfaug.geometry import pose_chain
 from nerfaug.geometry.se3 import inv_T, make_T
@@ -64,7 +65,7 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
     T_wo = np.asarray(cache_entry["T_world_obj"], dtype=np.float64)
     events = cache_entry.get("grasp_events", [])
     if opts.align_grasp_height and opts.original_height_m:
-        T_wo = align_grasp_height(T_wo, episode.T_world_gripper, events, opts.original_height_m, model.height_m)
+        T_wo = align_grasp_height(T_wo, episode.T_world_gripper, events, opts.original_height_m, model_info.height_m(model))
     poses = camera_poses(meta, episode.T_world_gripper)
     jit = _jitter_factors(rng, opts.jitter)
     frames, masks = {}, {}
@@ -93,7 +94,7 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, support_z, opts
     out = np.empty_like(bg_u8)
     mask_out = np.empty(bg_u8.shape[:3], dtype=np.uint8)
     K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float64, device=dev)
-    half_xy = tuple(float(v) for v in model.half_extent_xy_m)
+    half_xy = model_info.half_extent_xy_m(model)
     for s in range(0, T, opts.chunk_frames):
         e = min(T, s + opts.chunk_frames)
         with torch.no_grad():

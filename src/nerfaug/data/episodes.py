@@ -35,8 +35,10 @@ from pathlib import Path
 from typing import Iterator
 
 import h5py
+import numpy as np
 
 from nerfaug.data.episode_file import frames_dataset, num_samples, open_episode, read_episode_file, write_episode_file
+from nerfaug.data._checks import check_finite
 from nerfaug.data.errors import DatasetError, bad
 from nerfaug.data.robomimic import export_robomimic
 from nerfaug.data.schema import SCHEMA_VERSION, CameraSpec, DatasetMeta, Episode, validate_episode
@@ -197,6 +199,17 @@ class DatasetReader:
             raise bad(where, "cam", repr(cam), f"one of {[c.name for c in self.meta.cameras]}") from e
         with open_episode(path, where) as g:
             yield frames_dataset(g, spec, where)
+
+    def actions(self, i: int) -> np.ndarray:
+        """Only the actions [T, A] float32 of episode `i` (no frames decoded), validated like `load`."""
+        path, where = self._where(i)
+        with open_episode(path, where) as g:
+            num_samples(g, where)
+            a = g["actions"][()]
+        if a.dtype != np.float32 or a.ndim != 2:
+            raise bad(where, "data/demo_0/actions", f"dtype {a.dtype}, shape {a.shape}", "float32 [T, A]")
+        check_finite(a, where, "actions")
+        return a
 
     def length(self, i: int) -> int:
         """Number of time steps of episode `i`, read from the file's attributes only."""

@@ -14,8 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from nerfaug.data.episode_file import num_samples, open_episode
-from nerfaug.data.episodes import DatasetReader, episode_path
+from nerfaug.data.episodes import DatasetReader
 from nerfaug.policy.preprocess import resize_frames
 
 
@@ -117,15 +116,6 @@ def cache_from_episodes(episodes: list[tuple[dict[str, np.ndarray], np.ndarray]]
     )
 
 
-def _read_actions(reader: DatasetReader, i: int) -> np.ndarray:
-    """Only the actions of episode i (no frames), via the episode file's public accessors."""
-    path = episode_path(reader.root, i)
-    where = f"{path} (episode {i})"
-    with open_episode(path, where) as g:
-        num_samples(g, where)
-        return np.asarray(g["actions"][()], dtype=np.float32)
-
-
 def load_dataset(root: str | os.PathLike, cameras: list[str] | None, image_size: int, task_id: int = 0,
                  progress=None) -> FrameCache:
     """Decode one episode dataset directory into a cache. cameras=None takes all the dataset's cameras."""
@@ -144,7 +134,7 @@ def load_dataset(root: str | os.PathLike, cameras: list[str] | None, image_size:
         for c in cams:
             with reader.frames(i, c) as ds:
                 fr[c] = resize_frames(ds[()], image_size)  # resize now: keep only small frames
-        episodes.append((fr, _read_actions(reader, i)))
+        episodes.append((fr, reader.actions(i)))
         if progress is not None:
             progress()
     info = DatasetInfo(str(os.path.abspath(root)), reader.hash(), reader.meta.task, reader.meta.object_name,
