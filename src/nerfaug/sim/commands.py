@@ -1,0 +1,82 @@
+"""`nerfaug sim <command>`: record, capture, groundtruth, preview, list (each takes one flat config)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Annotated
+
+import tyro
+
+from nerfaug.sim.capture import CaptureConfig, capture
+from nerfaug.sim.groundtruth import GroundTruthConfig, groundtruth
+from nerfaug.sim.preview import PreviewConfig, preview
+from nerfaug.sim.record import RecordConfig, record
+
+
+def run_record(cfg: Annotated[RecordConfig, tyro.conf.OmitArgPrefixes]) -> dict:
+    """Record scripted-expert demos: `nerfaug sim record --task T --object O --episodes N --seed S -o DEMOS`."""
+    out = record(cfg)
+    print(json.dumps(out, indent=2))
+    return out
+
+
+def run_capture(cfg: Annotated[CaptureConfig, tyro.conf.OmitArgPrefixes]):
+    """Capture an object with the wrist camera: `nerfaug sim capture --object O -o CAPTURE`."""
+    out = capture(cfg)
+    print(f"wrote {cfg.views} views to {out} (ground truth for evaluation in gt_*)")
+    return out
+
+
+def run_groundtruth(cfg: Annotated[GroundTruthConfig, tyro.conf.OmitArgPrefixes]) -> dict:
+    """Ground truth for a demo dataset: `nerfaug sim groundtruth DEMOS -o GT` (evaluation only)."""
+    out = groundtruth(cfg)
+    print(json.dumps(out, indent=2))
+    return out
+
+
+def run_preview(cfg: Annotated[PreviewConfig, tyro.conf.OmitArgPrefixes]):
+    """Contact sheet of every task and object: `nerfaug sim preview -o PNG`."""
+    out = preview(cfg)
+    print(f"wrote {out}")
+    return out
+
+
+@dataclasses.dataclass
+class ListConfig:
+    """List the tasks, their original and novel objects, and every registered object."""
+
+    json: bool = False
+    """Print JSON instead of a table."""
+
+
+def run_list(cfg: Annotated[ListConfig, tyro.conf.OmitArgPrefixes]) -> dict:
+    """List tasks (original and novel objects) and every registered object."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from nerfaug.sim.objects import get_object, object_names
+    from nerfaug.sim.tasks import TASKS
+
+    info = {"tasks": {t.name: {"description": t.description, "original": t.original, "novel": list(t.novel),
+                               "swap_role": t.swap_role} for t in TASKS.values()},
+            "objects": {n: get_object(n).description for n in object_names()}}
+    if cfg.json:
+        print(json.dumps(info, indent=2))
+        return info
+    tab = Table(title="nerfaug sim tasks")
+    for col in ("task", "original", "novel objects", "swapped object is"):
+        tab.add_column(col)
+    for name, t in info["tasks"].items():
+        tab.add_row(name, t["original"], ", ".join(t["novel"]), t["swap_role"])
+    obj = Table(title="objects")
+    obj.add_column("name")
+    obj.add_column("description")
+    for n, desc in info["objects"].items():
+        obj.add_row(n, desc)
+    Console().print(tab, obj)
+    return info
+
+
+COMMANDS = {"record": run_record, "capture": run_capture, "groundtruth": run_groundtruth, "preview": run_preview,
+            "list": run_list}

@@ -1,0 +1,54 @@
+"""record -> DatasetReader round trip; ground truth masks are non-empty and consistent with the frames."""
+
+import numpy as np
+
+from nerfaug.data.episodes import DatasetReader
+from nerfaug.geometry.se3 import inv_T
+from nerfaug.sim.gripper import T_gripper_cam_default
+from nerfaug.sim.scene import SUPPORT_Z
+
+
+def test_record_round_trip(recorded):
+    out, summary = recorded
+    r = DatasetReader(out)
+    assert len(r) == 1 and summary["episodes"] == 1
+    m = r.meta
+    assert m.task == "lift_up_high" and m.object_name == "orange_juice" and m.support_z == SUPPORT_Z
+    wrist = m.camera("wrist")
+    np.testing.assert_allclose(wrist.T_gripper_cam, T_gripper_cam_default())
+    ep = r.load(r.indices[0])
+    T = ep.num_steps
+    assert ep.success and ep.seed == 3 and ep.frames["wrist"].shape == (T, 48, 48, 3)
+    assert ep.actions.shape == (T, 7) and ep.actions.dtype == np.float32
+    assert ep.gripper_opening.max() > 0.08 and ep.gripper_opening.min() < 0.06  # opens fully, closes on the carton
+    np.testing.assert_allclose(ep.T_world_obj0, ep.extras["T_world_obj"][0], atol=1e-9)
+    # the object rides in the gripper once held: T_gripper_obj is constant up to slip
+    held = np.flatnonzero(ep.extras["obj_held"])
+    assert len(held) > 5
+    T_go = inv_T(ep.T_world_gripper[held]) @ ep.extras["T_world_obj"][held]
+    assert np.abs(T_go[:, :3, 3] - T_go[0, :3, 3]).max() < 0.01
+    assert ep.extras["T_world_obj"][-1, 2, 3] - SUPPORT_Z > 0.15
+
+
+def test_groundtruth_masks(recorded, tmp_path):
+    from nerfaug.sim.groundtruth import GroundTruthConfig, groundtruth
+
+    src, _ = recorded
+    summary = groundtruth(GroundTruthConfig(demos=src, out=tmp_path / "gt", novel=("red_box",)))
+    assert summary["replay_max_abs_diff"] == 0  # the kinematic replay reproduces the recorded frames exactly
+    orig = DatasetReader(src).load(0)
+    none = DatasetReader(tmp_path / "gt" / "no_object").load(0)
+    nov = DatasetReader(tmp_path / "gt" / "novel_red_box").load(0)
+    m_obj, m_grip = none.extras["mask_obj_wrist"], none.extras["mask_gripper_wrist"]
+    assert (m_obj > 0).sum(axis=(1, 2)).min() > 0 and (m_grip > 0).sum(axis=(1, 2)).min() > 0
+    assert not ((m_obj > 0) & (m_grip > 0)).any()  # one geom per pixel
+    diff = np.abs(orig.frames["wrist"].astype(int) - none.frames["wrist"].astype(int)).sum(-1)
+    inside = diff[m_obj > 0].mean()
+    # removing the object changes its own pixels; elsewhere only its shadow and anti-aliased edges change
+    assert inside > 20 and (diff[m_grip > 0] == 0).mean() > 0.8 and (diff[(m_obj == 0)] == 0).mean() > 0.6
+    assert (nov.extras["mask_novel_wrist"] > 0).sum(axis=(1, 2)).min() > 0
+    T_wn = nov.extras["T_world_novel"]
+    np.testing.assert_allclose(T_wn[0], orig.T_world_obj0, atol=1e-12)
+    held = np.flatnonzero(orig.extras["obj_held"])
+    T_gn = inv_T(orig.T_world_gripper[held]) @ T_wn[held]
+    np.testing.assert_allclose(T_gn, np.broadcast_to(T_gn[0], T_gn.shape), atol=1e-9)  # rigid in the gripper
