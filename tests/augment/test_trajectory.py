@@ -20,14 +20,16 @@ def _episode(with_obj0=True):
     T_wg = se3.make_T(R, pos)
     opening = np.array([0.085, 0.085, 0.05, 0.05, 0.05, 0.085])
     T_wo0 = se3.make_T(np.eye(3), [0.5, 0, 0.0]) if with_obj0 else None
+    actions = np.zeros((6, 7), np.float32)
+    actions[2:5, 6] = 1.0  # the closing command, as the opening signal shows
     frames = {c: np.zeros((6, 16, 16, 3), np.uint8) for c in ("wrist", "front")}
-    return Episode(frames=frames, T_world_gripper=T_wg, gripper_opening=opening,
-                   actions=np.zeros((6, 7), np.float32), T_world_obj0=T_wo0)
+    return Episode(frames=frames, T_world_gripper=T_wg, gripper_opening=opening, actions=actions, T_world_obj0=T_wo0)
 
 
-def test_object_follows_gripper_and_settles():
+@pytest.mark.parametrize("signal", ["command", "opening"])
+def test_object_follows_gripper_and_settles(signal):
     meta, ep = _meta(), _episode()
-    T_wo, events = tr.object_trajectory(meta, ep, tr.GraspConfig())
+    T_wo, events = tr.object_trajectory(meta, ep, tr.GraspConfig(signal=signal))
     assert [(e.t_grasp, e.t_release, e.attached) for e in events] == [(2, 5, True)]
     np.testing.assert_allclose(T_wo[4, :3, 3], [0.4, 0.1, 0.2], atol=1e-12)  # held 0.1 m below the gripper
     np.testing.assert_allclose(T_wo[5, :3, 3], [0.4, 0.1, 0.0], atol=1e-12)  # released, settled on the plane
@@ -44,9 +46,17 @@ def test_estimated_initial_pose_and_static_objects():
     assert events == [] and np.allclose(T_wo, T_wo[0])
 
 
+def test_command_and_opening_signals_differ_when_they_disagree():
+    meta, ep = _meta(), _episode()
+    ep.gripper_opening[:] = 0.07  # a wide object: the opening never drops below close_below_m
+    assert tr.grasp_intervals(meta, ep, tr.GraspConfig(close_below_m=0.06, open_above_m=0.08, signal="opening")) == []
+    assert tr.grasp_intervals(meta, ep, tr.GraspConfig(signal="command")) == [(2, 5)]
+
+
 def test_no_pose_and_no_grasp_is_a_clear_error():
     ep = _episode(with_obj0=False)
     ep.gripper_opening[:] = 0.085
+    ep.actions[:, 6] = 0.0
     with pytest.raises(ValueError, match="episode 7: no initial object pose"):
         tr.object_trajectory(_meta(), ep, tr.GraspConfig(), where="episode 7")
     with pytest.raises(ValueError, match="close_below_m < open_above_m"):

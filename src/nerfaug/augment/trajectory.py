@@ -28,8 +28,14 @@ class GraspConfig:
     """Drop a released object upright onto the support plane (a NeRF has no physics)."""
     never_grasped: bool = False
     """The object is static for the whole episode (e.g. the plate in serve_on_plate)."""
+    signal: str = "command"
+    """'command': closed while the commanded gripper action (last action column) is >= 0.5, when the dataset's
+    action space ends in '+gripper'; 'opening': the measured opening with the thresholds above. The command
+    does not depend on the object's width (a can leaves a 6.6 cm opening, a thin box 2 cm)."""
 
     def __post_init__(self) -> None:
+        if self.signal not in ("command", "opening"):
+            raise ValueError(f"GraspConfig: signal must be 'command' or 'opening', got {self.signal!r}")
         if not 0 < self.close_below_m < self.open_above_m:
             raise ValueError(
                 f"GraspConfig: need 0 < close_below_m < open_above_m, got {self.close_below_m}, {self.open_above_m}"
@@ -49,6 +55,15 @@ def camera_poses(meta, T_world_gripper: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+def grasp_intervals(meta, episode, cfg: GraspConfig) -> list[tuple[int, int]]:
+    """[t_grasp, t_release) intervals from the gripper command or the measured opening (see GraspConfig)."""
+    if cfg.signal == "command" and meta.action_space.endswith("+gripper"):
+        # A binary command has no jitter to hysterese: closed strictly above 0.5, open at or below it.
+        not_closing = 1.0 - np.asarray(episode.actions[:, -1], dtype=np.float64)
+        return pose_chain.detect_grasp_intervals(not_closing, 0.5, 0.5 + 1e-9)
+    return pose_chain.detect_grasp_intervals(episode.gripper_opening, cfg.close_below_m, cfg.open_above_m)
+
+
 def object_trajectory(meta, episode, cfg: GraspConfig, where: str = "episode"):
     """T_world_obj [T, 4, 4] and the grasp events of one episode.
 
@@ -56,15 +71,13 @@ def object_trajectory(meta, episode, cfg: GraspConfig, where: str = "episode"):
     the gripper pose (the paper's suggestion), which needs a grasp.
     """
     T_wg = validate_T(episode.T_world_gripper, f"{where}: T_world_gripper")
-    intervals = [] if cfg.never_grasped else pose_chain.detect_grasp_intervals(
-        episode.gripper_opening, cfg.close_below_m, cfg.open_above_m
-    )
+    intervals = [] if cfg.never_grasped else grasp_intervals(meta, episode, cfg)
     T_wo0 = episode.T_world_obj0
     if T_wo0 is None:
         if not intervals:
             raise ValueError(
-                f"{where}: no initial object pose in the dataset and no grasp in the gripper opening signal to "
-                f"estimate it from (closed below {cfg.close_below_m} m never happened)"
+                f"{where}: no initial object pose in the dataset (T_world_obj0) and no grasp to estimate it from "
+                f"(grasp signal {cfg.signal!r} never closed); record T_world_obj0 or check the gripper signal"
             )
         T_wo0 = pose_chain.estimate_T_world_obj0(T_wg[intervals[0][0]], meta.support_z)
     T_wo, events = pose_chain.object_trajectory(

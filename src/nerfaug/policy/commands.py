@@ -61,7 +61,9 @@ def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
     print(f"{cfg.task} / {cfg.object or 'original object'}: success {result['successes']}/{result['trials']} = "
           f"{result['success_rate']:.0%} (95% Wilson CI {lo:.0%}-{hi:.0%})")
     out = cfg.output or cfg.policy / f"eval_{cfg.task}_{cfg.object or 'original'}.json"
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    tmp = out.with_name(out.name + ".tmp")  # atomic: a crash leaves the old result or the new one
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    tmp.replace(out)
     return result
 
 

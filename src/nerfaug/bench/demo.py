@@ -1,0 +1,164 @@
+"""`nerfaug demo`: one task end to end on the built-in lab, then a report (HTML + markdown + JSON).
+
+record demos -> capture + learn the original and the novel object -> erase the original -> augment with the
+novel object -> train Default (original demos) and NeRF-Aug (original + augmented demos) policies -> evaluate
+both on the original and the novel object -> report. Every stage is cached under --out, so a rerun resumes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+from nerfaug.bench import lab, report
+
+
+@dataclasses.dataclass
+class DemoConfig:
+    """Run NeRF-Aug on one lab task end to end and write OUT/report.html."""
+
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("runs/demo")
+    """Work and report folder (stages cached here; a rerun resumes)."""
+    task: str = "lift_up_high"
+    """Lab task (see `nerfaug sim list`)."""
+    novel: str = ""
+    """Novel object (default: the task's first novel object)."""
+    quick: bool = False
+    """A few-minute smoke run: 3 demos, small captures, short training, 2 trials (used by the test suite)."""
+    episodes: int = 20
+    """Expert demonstrations of the original object."""
+    trials: int = 10
+    """Evaluation trials per policy and object (seeds disjoint from recording)."""
+    nerf_seconds: float = 45.0
+    """Training budget per object NeRF."""
+    policy_steps: int = 2000
+    """Optimizer steps per policy."""
+    policy_budget_s: float = 240.0
+    """Wall-clock cap per policy's training."""
+    image_size: int = 64
+    """Policy input size (frames are recorded at 128x128 and downscaled)."""
+    device: str = "cpu"
+    """Torch device (cpu or cuda)."""
+    threads: int = 0
+    """Torch threads for policy training (0: torch's default)."""
+
+    def __post_init__(self) -> None:
+        from nerfaug.sim.tasks import get_task
+
+        t = get_task(self.task)
+        self.novel = self.novel or t.novel[0]
+        if self.novel == t.original:
+            raise ValueError(f"demo: --novel must differ from the task's original object {t.original!r}")
+        if self.quick:
+            self.episodes, self.trials = min(self.episodes, 3), min(self.trials, 2)
+            self.nerf_seconds, self.policy_steps, self.policy_budget_s = 12.0, 60, 30.0
+        if self.episodes < 1 or self.trials < 1:
+            raise ValueError("demo: --episodes and --trials must be >= 1")
+
+
+def _strip(demos: Path, aug: Path, cam: str, n: int = 6) -> np.ndarray:
+    from nerfaug.data.episodes import DatasetReader
+
+    a, b = DatasetReader(demos), DatasetReader(aug)
+    i = b.indices[0]
+    fa, fb = a.load(i).frames[cam], b.load(i).frames[cam]
+    ts = np.linspace(0, len(fa) - 1, n).astype(int)
+    return report.frame_strip([[fa[t] for t in ts], [fb[t] for t in ts]], scale=2)
+
+
+def run_demo(cfg: DemoConfig) -> dict:
+    from nerfaug.sim.tasks import get_task
+
+    task, out = get_task(cfg.task), Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    clock = lab.StageClock(out / "timings.json")
+    static = task.swap_role == "static"
+    p = {k: out / k for k in ("demos", "erase", "augmented", "policy_default", "policy_nerfaug")}
+    views, size = (40, 128) if cfg.quick else (100, 128)
+
+    with clock.stage("record demos", (p["demos"] / "meta.json").is_file() and _complete(p["demos"], cfg.episodes)):
+        lab.record_demos(cfg.task, task.original, cfg.episodes, 0, p["demos"])
+    models = {}
+    for role, obj in (("original", task.original), ("novel", cfg.novel)):
+        cap, mdl = out / f"capture_{obj}", out / f"model_{obj}"
+        with clock.stage(f"capture {role} ({obj})", (cap / "transforms.json").is_file()):
+            lab.capture_object(obj, cap, views, size)
+        with clock.stage(f"object NeRF {role} ({obj})", (mdl / "config.json").is_file()):
+            models[role] = lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device)
+    with clock.stage("erase original", (p["erase"] / "meta.json").is_file()):
+        lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device)
+    with clock.stage("augment (render + composite)", False):
+        aug = lab.augment(p["demos"], [models["novel"]], p["erase"], p["augmented"], static, cfg.device)[0]
+    with clock.stage("train Default policy", (p["policy_default"] / "config.json").is_file()):
+        lab.train_policy([p["demos"]], p["policy_default"], cfg.policy_steps, cfg.policy_budget_s, cfg.image_size,
+                         cfg.device, threads=cfg.threads)
+    with clock.stage("train NeRF-Aug policy", (p["policy_nerfaug"] / "config.json").is_file()):
+        lab.train_policy([p["demos"], aug], p["policy_nerfaug"], cfg.policy_steps, cfg.policy_budget_s,
+                         cfg.image_size, cfg.device, threads=cfg.threads)
+    results = {}
+    for name in ("default", "nerfaug"):
+        for role, obj in (("original", task.original), ("novel", cfg.novel)):
+            js = out / f"eval_{name}_{obj}.json"
+            with clock.stage(f"evaluate {name} on {obj}", js.is_file()):
+                results[(name, role)] = lab.evaluate_policy(p[f"policy_{name}"], cfg.task, obj, cfg.trials, js, cfg.device)
+    return _write_report(cfg, task, out, clock, results, aug)
+
+
+def _complete(demos: Path, n: int) -> bool:
+    return len(list(demos.glob("episode_*.hdf5"))) >= n
+
+
+def _write_report(cfg, task, out: Path, clock, results: dict, aug: Path) -> dict:
+    from nerfaug.data.episodes import DatasetReader
+
+    cam = DatasetReader(out / "demos").meta.cameras[0].name
+    report.save_png(out / "strip.png", _strip(out / "demos", aug, cam))
+    rows, series = [], {"Default": [], "NeRF-Aug": []}
+    for name, label in (("default", "Default"), ("nerfaug", "NeRF-Aug")):
+        row = [label]
+        for role in ("original", "novel"):
+            r = results[(name, role)]
+            lo, hi = r["ci95"]
+            row.append(f"{r['successes']}/{r['trials']} = {r['success_rate']:.0%} [{lo:.0%}, {hi:.0%}]")
+            series[label].append((r["success_rate"], lo, hi))
+        rows.append(row)
+    header = ["policy", f"original: {task.original}", f"novel: {cfg.novel}"]
+    times = [[k, v["seconds"], "cached" if v.get("cached") else ""] for k, v in clock.rows.items()]
+    svg = report.bar_chart_svg([task.original, cfg.novel], series, f"{cfg.task}: success rate (95% CI)")
+    report.write_atomic(out / "success.svg", svg)
+    md = "\n\n".join([f"# nerfaug demo: {cfg.task}", report.markdown_table(header, rows),
+                      report.markdown_table(["stage", "seconds", ""], times),
+                      "![original vs augmented](strip.png)"])
+    report.write_atomic(out / "report.md", md + "\n")
+    page = report.html_page(f"nerfaug demo: {cfg.task} ({task.original} -> {cfg.novel})", [
+        ("Success (the paper's Table 1 layout)", report.html_table(header, rows) + svg),
+        ("Original demo (top) and the same frames augmented with the novel object (bottom)",
+         "<img src='strip.png'>"),
+        ("Time per stage", report.html_table(["stage", "seconds", ""], times)),
+        ("Run", f"<pre>{dataclasses.asdict(cfg)}</pre>"),
+    ])
+    report.write_atomic(out / "report.html", page)
+    summary = {"task": cfg.task, "original": task.original, "novel": cfg.novel,
+               "results": {f"{k[0]}/{k[1]}": v for k, v in results.items()}, "timings": clock.rows,
+               "report": str(out / "report.html"), "created": time.strftime("%Y-%m-%d %H:%M:%S")}
+    report.save_json(out / "results.json", summary)
+    return summary
+
+
+def demo(cfg: Annotated[DemoConfig, tyro.conf.OmitArgPrefixes]) -> None:
+    """Run NeRF-Aug on one lab task end to end and write OUT/report.html (see `--quick`)."""
+    from rich.console import Console
+
+    s = run_demo(cfg)
+    Console().print(f"[bold]report:[/] {s['report']}")
+    for k, v in s["results"].items():
+        lo, hi = v["ci95"]
+        Console().print(f"  {k:<22} {v['successes']}/{v['trials']} = {v['success_rate']:.0%}  [{lo:.0%}, {hi:.0%}]")
+
+
+COMMANDS = demo

@@ -1,0 +1,111 @@
+"""The whole method on the built-in lab, stage by stage, each cached on disk and timed.
+
+Used by `nerfaug demo` and the benchmarks. Every stage writes its own versioned output (dataset, capture,
+model, erase cache, policy) and is skipped when that output is already complete, so a rerun after a crash or
+Ctrl-C resumes; the record/erase/augment stages also resume inside themselves, episode by episode.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from nerfaug.augment.trajectory import GraspConfig
+
+
+class StageClock:
+    """Seconds per stage, `cached: true` for stages whose output already existed; saved as timings.json."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.rows: dict[str, dict] = json.loads(self.path.read_text()) if self.path.is_file() else {}
+
+    @contextmanager
+    def stage(self, name: str, done: bool):
+        t0 = time.perf_counter()
+        yield
+        if done and name in self.rows:
+            self.rows[name] = {**self.rows[name], "cached": True}
+        else:
+            self.rows[name] = {"seconds": round(time.perf_counter() - t0, 2), "cached": bool(done)}
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.rows, indent=2))
+        os.replace(tmp, self.path)
+
+
+def record_demos(task: str, obj: str, n: int, seed: int, out: Path, cameras=("wrist",), size: int = 128) -> Path:
+    from nerfaug.sim.record import RecordConfig, record
+
+    record(RecordConfig(out=out, task=task, object=obj, episodes=n, seed=seed, cameras=tuple(cameras),
+                        width=size, height=size))
+    return out
+
+
+def capture_object(obj: str, out: Path, views: int = 100, size: int = 128) -> Path:
+    from nerfaug.sim.capture import CaptureConfig, capture
+
+    if not (out / "transforms.json").is_file():
+        capture(CaptureConfig(out=out, object=obj, views=views, width=size, height=size, overwrite=True))
+    return out
+
+
+def train_model(capture_dir: Path, out: Path, seconds: float, device: str = "cpu") -> Path:
+    from nerfaug.data.capture import read_capture
+    from nerfaug.nerf.train import ObjectTrainConfig, train_object
+
+    if not (out / "config.json").is_file():
+        train_object(read_capture(capture_dir), ObjectTrainConfig(seconds=seconds, device=device), out_dir=out)
+    return out
+
+
+def erase(demos: Path, original_model: Path, out: Path, never_grasped: bool, quick: bool = False,
+          device: str = "cpu") -> Path:
+    from nerfaug.augment.erase import run_erase
+    from nerfaug.augment.erase_config import EraseConfig
+
+    kw = dict(bg_iters=150, bg_frame_stride=4) if quick else {}
+    run_erase(EraseConfig(dataset=demos, out=out, original=original_model, never_grasped=never_grasped,
+                          device=device, **kw))
+    return out
+
+
+def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasped: bool, device: str = "cpu",
+            workers: int = 1) -> list[Path]:
+    from nerfaug.augment.config import AugmentConfig
+    from nerfaug.augment.pipeline import run_augment
+
+    res = run_augment(AugmentConfig(dataset=demos, objects=list(models), erase_cache=cache, out=out,
+                                    never_grasped=never_grasped, device=device, workers=workers))
+    return [Path(r["out"]) for r in res]
+
+
+def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, image_size: int, device: str = "cpu",
+                 color_jitter: float = 0.0, threads: int = 0) -> Path:
+    from nerfaug.policy.config import PolicyConfig
+    from nerfaug.policy.train import TrainConfig, train
+
+    if not (out / "config.json").is_file():
+        train(TrainConfig(datasets=tuple(datasets), output=out, steps=steps, time_budget_s=budget_s, device=device,
+                          threads=threads, log_every=0,
+                          policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)))
+    return out
+
+
+def evaluate_policy(policy: Path, task: str, obj: str, trials: int, out_json: Path, device: str = "cpu",
+                    seed_offset: int = 0) -> dict:
+    """Success over `trials` evaluation seeds (disjoint from recording seeds), cached as JSON."""
+    if out_json.is_file():
+        return json.loads(out_json.read_text())
+    from nerfaug.policy.commands import EvalConfig, run_eval
+
+    return run_eval(EvalConfig(policy=policy, task=task, object=obj, trials=trials, device=device,
+                               seed_offset=seed_offset, output=out_json))
+
+
+def grasp_config_for(task: str) -> GraspConfig:
+    from nerfaug.sim.tasks import get_task
+
+    return GraspConfig(never_grasped=get_task(task).swap_role == "static")
