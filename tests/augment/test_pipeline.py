@@ -1,0 +1,100 @@
+"""The augment stage end to end on a tiny real lab task: real recording, capture, NeRF, erase cache, augment."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nerfaug.augment.config import AugmentConfig
+from nerfaug.augment.erase_cache import EraseCacheError
+from nerfaug.augment.model_info import check_scale
+from nerfaug.augment.pipeline import run_augment
+from nerfaug.data.episodes import DatasetReader
+
+SIZE = 48
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    from nerfaug.augment.erase import run_erase
+    from nerfaug.augment.erase_config import EraseConfig
+    from nerfaug.bench import lab as L
+
+    root = tmp_path_factory.mktemp("aug")
+    demos = L.record_demos("lift_up_high", "", 2, 0, root / "demos", size=SIZE)
+    cap = L.capture_object("popcorn", root / "cap", views=24, size=SIZE)
+    model = L.train_model(cap, root / "model", seconds=4.0)
+    # The prompt path (original's box projected through the pose chain) with OpenCV fill keeps this test fast;
+    # the model-based masks and the background NeRF are tested in tests/segment and tests/inpaint.
+    cache = root / "erase"
+    run_erase(EraseConfig(dataset=demos, out=cache, roi_min=(-0.05, -0.05, 0.0), roi_max=(0.05, 0.05, 0.16),
+                          fill="telea"))
+    return root, demos, model, cache
+
+
+def _cfg(root, demos, model, cache, out="out", **kw):
+    return AugmentConfig(dataset=demos, objects=[model], erase_cache=cache, out=root / out, **kw)
+
+
+def test_augmented_dataset_keeps_actions_and_replaces_frames(lab):
+    root, demos, model, cache = lab
+    before = DatasetReader(demos).hash()
+    res = run_augment(_cfg(root, demos, model, cache, shadow=False))[0]
+    assert res["episodes_written"] == 2 and not res["skipped"]
+    src, out = DatasetReader(demos), DatasetReader(res["out"])
+    assert DatasetReader(demos).hash() == before  # the input is never modified
+    prov = out.meta.extra["provenance"]
+    assert prov["source_hash"] == before and prov["noise_seed"] == 0 and prov["object_model_hash"]
+    assert out.meta.extra["original_object_name"] == src.meta.object_name
+    for i in src.indices:
+        a, b = src.load(i), out.load(i)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.T_world_gripper, b.T_world_gripper)
+        np.testing.assert_array_equal(a.gripper_opening, b.gripper_opening)
+        from nerfaug.augment.erase_cache import EraseCache
+
+        bg = EraseCache(cache).load(i)["object_free"]["wrist"]
+        m = b.extras["mask_novel_wrist"]
+        assert (m > 128).any(), "the novel object must be visible in some frame"
+        # Eq. 4 with no shadow: pixels the object does not cover are exactly the object-free frame.
+        np.testing.assert_array_equal(b.frames["wrist"][m == 0], bg[m == 0])
+        assert np.abs(b.frames["wrist"][m > 200].astype(int) - bg[m > 200].astype(int)).mean() > 5
+
+
+def test_rerun_resumes_and_is_deterministic_across_workers(lab):
+    root, demos, model, cache = lab
+    first = run_augment(_cfg(root, demos, model, cache, out="det"))[0]
+    ref = DatasetReader(first["out"]).load(1).frames["wrist"].copy()
+    (Path(first["out"]) / "episode_000001.hdf5").unlink()  # as if the run had died before this episode
+    again = run_augment(_cfg(root, demos, model, cache, out="det", workers=2))[0]
+    assert again["episodes_already_done"] == 1 and again["episodes_written"] == 1
+    np.testing.assert_array_equal(DatasetReader(again["out"]).load(1).frames["wrist"], ref)
+
+
+def test_refuses_an_erase_cache_of_other_demos(lab, tmp_path):
+    root, demos, model, cache = lab
+    other = tmp_path / "other"
+    shutil.copytree(demos, other)
+    (other / "episode_000001.hdf5").unlink()
+    with pytest.raises(EraseCacheError, match="other demonstrations"):
+        run_augment(_cfg(root, other, model, cache, out="refused"))
+    assert not (root / "refused").exists() or not list((root / "refused").rglob("episode_*.hdf5"))
+
+
+def test_bad_inputs_are_clear(lab, tmp_path):
+    root, demos, model, cache = lab
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        _cfg(root, demos, tmp_path / "missing_model", cache)
+    with pytest.raises(ValueError, match="must differ from the input"):
+        AugmentConfig(dataset=demos, objects=[model], erase_cache=cache, out=demos)
+
+    @dataclasses.dataclass
+    class _InMillimetres:
+        extent: np.ndarray
+
+    with pytest.raises(ValueError, match="another unit"):
+        check_scale(_InMillimetres(np.array([75.0, 76.0, 51.0])), "model_mm")
