@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import typing
+from typing import Annotated
+
+import tyro
 
 _BENCHES = {
     "sim": "nerfaug.bench.sim_bench",
@@ -14,9 +18,21 @@ _BENCHES = {
 }
 
 
+def _flat(run):
+    """Each module's `run(cfg: <flat config>) -> dict`, with its flags unprefixed (`--out`, not `--cfg.out`)."""
+    (name, cfg_type), = ((k, v) for k, v in typing.get_type_hints(run, include_extras=True).items() if k != "return")
+
+    def command(cfg) -> dict:
+        return run(cfg)
+
+    # Set as objects, not strings: this module's postponed annotations could not see cfg_type.
+    command.__annotations__ = {"cfg": Annotated[cfg_type, tyro.conf.OmitArgPrefixes], "return": dict}
+    command.__doc__ = run.__doc__
+    return command
+
+
 def _commands() -> dict:
-    # Each module's `run(cfg: <its flat config>) -> dict` is the command; tyro reads the annotation.
-    return {name: importlib.import_module(mod).run for name, mod in _BENCHES.items() if importlib.util.find_spec(mod)}
+    return {n: _flat(importlib.import_module(m).run) for n, m in _BENCHES.items() if importlib.util.find_spec(m)}
 
 
 COMMANDS = _commands()

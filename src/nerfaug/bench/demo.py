@@ -85,7 +85,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         lab.record_demos(cfg.task, task.original, cfg.episodes, 0, p["demos"])
     models = {}
     for role, obj in (("original", task.original), ("novel", cfg.novel)):
-        cap, mdl = out / f"capture_{obj}", out / f"model_{obj}"
+        cap, mdl = out / "captures" / obj, out / "models" / obj  # a model is named by its folder
         with clock.stage(f"capture {role} ({obj})", (cap / "transforms.json").is_file()):
             lab.capture_object(obj, cap, views, size)
         with clock.stage(f"object NeRF {role} ({obj})", (mdl / "config.json").is_file()):
