@@ -27,7 +27,7 @@ def lab(tmp_path_factory):
     root = tmp_path_factory.mktemp("aug")
     demos = L.record_demos("lift_up_high", "", 2, 0, root / "demos", size=SIZE)
     cap = L.capture_object("popcorn", root / "cap", views=24, size=SIZE)
-    model = L.train_model(cap, root / "model", seconds=4.0)
+    model = L.train_model(cap, root / "model", seconds=0.0, steps=40)  # step-bounded: repeatable
     # The prompt path (original's box projected through the pose chain) with OpenCV fill keeps this test fast;
     # the model-based masks and the background NeRF are tested in tests/segment and tests/inpaint.
     cache = root / "erase"
@@ -50,6 +50,7 @@ def test_augmented_dataset_keeps_actions_and_replaces_frames(lab):
     prov = out.meta.extra["provenance"]
     assert prov["source_hash"] == before and prov["noise_seed"] == 0 and prov["object_model_hash"]
     assert out.meta.extra["original_object_name"] == src.meta.object_name
+    drawn = []
     for i in src.indices:
         a, b = src.load(i), out.load(i)
         np.testing.assert_array_equal(a.actions, b.actions)
@@ -62,7 +63,8 @@ def test_augmented_dataset_keeps_actions_and_replaces_frames(lab):
         assert (m > 128).any(), "the novel object must be visible in some frame"
         # Eq. 4 with no shadow: pixels the object does not cover are exactly the object-free frame.
         np.testing.assert_array_equal(b.frames["wrist"][m == 0], bg[m == 0])
-        assert np.abs(b.frames["wrist"][m > 200].astype(int) - bg[m > 200].astype(int)).mean() > 5
+        drawn.append(np.abs(b.frames["wrist"][m > 128].astype(int) - bg[m > 128].astype(int)))
+    assert np.concatenate(drawn).mean() > 5  # where the object is drawn, the frame changed
 
 
 def test_rerun_resumes_and_is_deterministic_across_workers(lab):

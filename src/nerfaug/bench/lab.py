@@ -52,12 +52,14 @@ def capture_object(obj: str, out: Path, views: int = 100, size: int = 128) -> Pa
     return out
 
 
-def train_model(capture_dir: Path, out: Path, seconds: float, device: str = "cpu") -> Path:
+def train_model(capture_dir: Path, out: Path, seconds: float, device: str = "cpu", steps: int = 2000) -> Path:
+    """seconds=0 with a small `steps`: a step-bounded, exactly repeatable run (tests)."""
     from nerfaug.data.capture import read_capture
     from nerfaug.nerf.train import ObjectTrainConfig, train_object
 
     if not (out / "config.json").is_file():
-        train_object(read_capture(capture_dir), ObjectTrainConfig(seconds=seconds, device=device), out_dir=out)
+        cfg = ObjectTrainConfig(seconds=seconds, steps=steps, device=device)
+        train_object(read_capture(capture_dir), cfg, out_dir=out)
     return out
 
 
