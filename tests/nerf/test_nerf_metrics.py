@@ -54,3 +54,26 @@ def test_se3_exp_torch_matches_numpy_and_has_finite_gradients_at_zero():
     se3_exp_torch(x).sum().backward()
     assert torch.isfinite(x.grad).all()
     assert torch.autograd.gradcheck(se3_exp_torch, (torch.randn(3, 6, dtype=torch.float64, requires_grad=True),))
+
+
+def test_remove_global_motion_cancels_a_common_rigid_motion_and_keeps_the_rest():
+    from nerfaug.nerf.commands import look_at_T
+    from nerfaug.nerf.poses import remove_global_motion
+
+    rng = np.random.default_rng(1)
+    eyes = rng.normal(0, 1, (12, 3))
+    eyes = 0.4 * eyes / np.linalg.norm(eyes, axis=1, keepdims=True)
+    T = torch.as_tensor(np.stack([look_at_T(e, np.zeros(3)) for e in eyes]))  # T_obj_cam
+    v, w = torch.tensor([0.004, -0.002, 0.003], dtype=torch.float64), torch.tensor([0.01, 0.0, -0.02],
+                                                                                    dtype=torch.float64)
+    # The same object-frame motion seen by each camera: centre shift v + w x c, rotation w.
+    R, c = T[:, :3, :3], T[:, :3, 3]
+    dc = v + torch.cross(w.expand_as(c), c, dim=-1)
+    xi_global = torch.cat([(R.transpose(1, 2) @ dc[..., None])[..., 0],
+                           (R.transpose(1, 2) @ w.expand_as(c)[..., None])[..., 0]], -1)
+    local = torch.as_tensor(rng.normal(0, 1e-3, (12, 6)))
+    local = remove_global_motion(local, T, 0.4)  # a gauge-free part stays as it is
+    np.testing.assert_allclose(remove_global_motion(local, T, 0.4).numpy(), local.numpy(), atol=1e-12)
+    out = remove_global_motion(local + xi_global, T, 0.4)
+    np.testing.assert_allclose(out.numpy(), local.numpy(), atol=1e-9)
+    assert float(xi_global.abs().max()) > 1e-3

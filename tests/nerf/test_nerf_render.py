@@ -131,3 +131,17 @@ def test_distortion_loss_matches_the_double_sum():
     ts = torch.cumsum(de, -1)
     ref = (w[:, :, None] * w[:, None, :] * (ts[:, :, None] - ts[:, None, :]).abs()).sum((1, 2)) + (w ** 2 * de).sum(-1) / 3
     np.testing.assert_allclose(distortion_loss(w, ts, de).numpy(), ref.numpy(), rtol=1e-12)
+
+
+def test_fast_hidden_layer_matches_the_feature_concatenation_reference():
+    field, _ = _random_scene()
+    field.level_weights.copy_(torch.tensor([1.0, 0.3]))
+    x = torch.rand(500, 3) * 0.1 - torch.tensor([0.05, 0.05, 0.0])
+    xn = field.normalise(x).requires_grad_(True)
+    ref = field.hidden_reference(xn)
+    fast = field._hidden(xn).T
+    np.testing.assert_allclose(fast.detach().numpy(), ref.detach().numpy(), atol=1e-5)
+    g_ref, = torch.autograd.grad(ref.square().sum(), field.planes[1])
+    g_fast, = torch.autograd.grad(fast.square().sum(), field.planes[1])
+    np.testing.assert_allclose(g_fast.numpy(), g_ref.numpy(), atol=1e-4)
+    assert float(g_ref.abs().max()) > 0

@@ -97,13 +97,30 @@ class TriPlaneField(nn.Module):
             feats.append(w * f[:, :, 0].permute(2, 0, 1).reshape(xn.shape[0], -1))
         return torch.cat(feats, dim=-1)
 
+    def hidden_reference(self, xn: torch.Tensor) -> torch.Tensor:
+        """Slow reference of `_hidden`: pre-activation of the MLP's hidden layer [N, hidden]."""
+        return self.mlp[0](self.features(xn))
+
+    def _hidden(self, xn: torch.Tensor) -> torch.Tensor:
+        """Hidden-layer pre-activation, transposed [hidden, N]: the first linear layer is applied level by level
+        to the [3C, N] plane samples as they come out of grid_sample (no permute, no concatenation copy)."""
+        g = torch.stack([xn[:, [0, 1]], xn[:, [0, 2]], xn[:, [1, 2]]], dim=0)[:, None]  # [3, 1, N, 2]
+        lin = self.mlp[0]
+        k = 3 * self.spec.channels
+        h = lin.bias[:, None].expand(-1, xn.shape[0])
+        for i, (w, p) in enumerate(zip(self.level_weights, self.planes)):
+            f = F.grid_sample(p, g, mode="bilinear", padding_mode="border", align_corners=False)  # [3, C, 1, N]
+            h = torch.addmm(h, lin.weight[:, i * k:(i + 1) * k] * w, f.reshape(k, -1))
+        return h
+
     def forward(self, x: torch.Tensor, dirs: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """x [N, 3] object frame (metres), dirs [N, 3] unit view directions (used when sh_degree > 0).
         Returns sigma [N] (per metre, 0 outside the box) and rgb [N, 3] in [0, 1]."""
-        out = self.mlp(self.features(self.normalise(x)))
-        sigma = torch.exp(out[:, 0].clamp(max=15.0)) / self.cell
+        out_l = self.mlp[2]
+        out = torch.addmm(out_l.bias[:, None], out_l.weight, torch.relu(self._hidden(self.normalise(x))))  # [K, N]
+        sigma = torch.exp(out[0].clamp(max=15.0)) / self.cell
         sigma = torch.where(self.inside(x), sigma, torch.zeros_like(sigma))
-        c = out[:, 1:].view(-1, 3, self.n_colour // 3)
+        c = out[1:].T.reshape(-1, 3, self.n_colour // 3)
         if self.spec.sh_degree == 0 or dirs is None:
             raw = c[:, :, 0] * _SH_C0
         else:

@@ -24,6 +24,7 @@ from nerfaug.nerf.raymarch import march_windows, splat_first_hit
 from nerfaug.nerf.render import ray_aabb, unpremultiply
 
 SCHEMA = "nerfaug.object_nerf"
+RENDER_STEP_MULT = 2.0  # render step / training step: measured -0.1 dB PSNR for 2.5x fewer field evaluations
 SCHEMA_VERSION = 1
 CANONICAL_FRAME = ("origin at the centre of the object's base on the support plane; z up (support-plane normal); "
                    "x, y parallel to the capture world's x, y")
@@ -64,8 +65,8 @@ class ObjectModel(nn.Module):
         lo, hi = self.bbox
         return hi - lo
 
-    def render(self, intr: Intrinsics, T_obj_cam, chunk: int = 1 << 16):
-        return render(self, intr, T_obj_cam, chunk=chunk)
+    def render(self, intr: Intrinsics, T_obj_cam, chunk: int = 1 << 16, step_mult: float = RENDER_STEP_MULT):
+        return render(self, intr, T_obj_cam, chunk=chunk, step_mult=step_mult)
 
     # ---------------------------------------------------------------- checkpoint
     def config_dict(self) -> dict:
@@ -124,12 +125,14 @@ def _as_T_batch(T_obj_cam, device) -> torch.Tensor:
 
 
 @torch.no_grad()
-def render(model: ObjectModel, intr: Intrinsics, T_obj_cam, chunk: int = 1 << 16):
+def render(model: ObjectModel, intr: Intrinsics, T_obj_cam, chunk: int = 1 << 16,
+           step_mult: float = RENDER_STEP_MULT):
     """Render the object alone from OpenCV cameras at poses T_obj_cam ([4, 4] or [B, 4, 4], object frame).
 
     Returns float32 tensors on model.device: rgb [B, H, W, 3] (straight colour, so eq. 4 is
     `I = rgb * alpha + I_bg * (1 - alpha)`), alpha [B, H, W] (the paper's M_nerf), depth [B, H, W] (z-depth in
-    metres of the expected hit; 0 where alpha is 0). At most `chunk` rays are marched at once.
+    metres of the expected hit; 0 where alpha is 0). At most `chunk` rays are marched at once, with a step of
+    `step_mult` training steps (rays stop at transmittance 0.05; see `march_windows`).
     """
     dev = model.device
     T = _as_T_batch(T_obj_cam, dev)
@@ -160,7 +163,7 @@ def render(model: ObjectModel, intr: Intrinsics, T_obj_cam, chunk: int = 1 << 16
         t_near, t_far = ray_aabb(o, d, box_lo, box_hi)
         if z0 is not None:
             t_near = torch.maximum(t_near, z0.reshape(-1)[i] * norm[p])
-        c, a, t = march_windows(model.field, model.occ, o, d, t_near, t_far, model.step)
+        c, a, t = march_windows(model.field, model.occ, o, d, t_near, t_far, model.step * step_mult)
         rgb[i], alpha[i], depth[i] = c, a, torch.where(a > 1e-4, t / norm[p], torch.zeros_like(t))
     rgb = unpremultiply(rgb, alpha)
     return rgb.view(B, H, W, 3), alpha.view(B, H, W), depth.view(B, H, W)

@@ -45,3 +45,25 @@ class PoseCorrections(nn.Module):
 
     def forward(self, T_obj_cam: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         return T_obj_cam.double() @ se3_exp_torch(self.xi[idx])
+
+
+@torch.no_grad()
+def remove_global_motion(xi: torch.Tensor, T_obj_cam: torch.Tensor, scale: float) -> torch.Tensor:
+    """The gauge of pose refinement: moving every camera by one rigid motion of the object frame (and the field
+    with it) changes no image. To first order, fit that motion (v, w) to the corrections -- camera-centre shifts
+    R_i rho_i ~ v + w x c_i and rotations R_i phi_i ~ w (weighted by `scale`, metres) -- and return xi minus it.
+    xi [F, 6] (camera frame), T_obj_cam [F, 4, 4]; float64 least squares."""
+    R, c = T_obj_cam[:, :3, :3].double(), T_obj_cam[:, :3, 3].double()
+    xi = xi.double()
+    dc = (R @ xi[:, :3, None])[..., 0]
+    dr = (R @ xi[:, 3:, None])[..., 0]
+    n = xi.shape[0]
+    eye = torch.eye(3, dtype=xi.dtype, device=xi.device).expand(n, 3, 3)
+    A = torch.cat([torch.cat([eye, -_skew(c)], -1), torch.cat([torch.zeros_like(eye), scale * eye], -1)], 1)
+    b = torch.cat([dc, scale * dr], -1)  # [F, 6]
+    u = torch.linalg.lstsq(A.reshape(-1, 6), b.reshape(-1, 1)).solution[:, 0]
+    v, w = u[:3], u[3:]
+    dc = dc - v - torch.cross(w.expand_as(c), c, dim=-1)
+    dr = dr - w
+    Rt = R.transpose(1, 2)
+    return torch.cat([(Rt @ dc[..., None])[..., 0], (Rt @ dr[..., None])[..., 0]], -1)

@@ -61,8 +61,8 @@ def march_dense(field, occ, o: torch.Tensor, d: torch.Tensor, t_near: torch.Tens
 
 @torch.no_grad()
 def march_windows(field, occ, o: torch.Tensor, d: torch.Tensor, t_start: torch.Tensor, t_far: torch.Tensor,
-                  step: float, window: int = 8, t_min: float = 1e-2):
-    """Front-to-back marching in windows (of `window` samples, doubling up to 8x); a ray stops once its
+                  step: float, window: int = 4, t_min: float = 5e-2, max_window: int = 8):
+    """Front-to-back marching in windows (of `window` samples, doubling up to `max_window`); a ray stops once its
     transmittance < t_min or it leaves the box. Returns premultiplied rgb [R, 3], alpha [R], depth t [R] (alpha-normalised)."""
     R = o.shape[0]
     rgb = torch.zeros(R, 3, dtype=o.dtype, device=o.device)
@@ -85,7 +85,7 @@ def march_windows(field, occ, o: torch.Tensor, d: torch.Tensor, t_start: torch.T
         t0[live] = t0[live] + n * step
         go = (trans[live] > t_min) & (t0[live] < t_far[live])
         live = live[go]
-        n = min(2 * n, 4 * window)  # rays still going are mostly crossing empty occupied cells: longer windows
+        n = min(2 * n, max_window)  # rays still going are mostly crossing empty occupied cells: longer windows
     # A ray stopped by termination is opaque: what is left of its transmittance goes to what it already hit.
     stopped = trans <= t_min
     scale = torch.where(stopped, 1.0 / (1.0 - trans).clamp_min(1e-6), torch.ones_like(trans))

@@ -18,7 +18,7 @@ from nerfaug.nerf.background import PlaneBackground
 from nerfaug.nerf.field import FieldSpec, TriPlaneField
 from nerfaug.nerf.model import ObjectModel
 from nerfaug.nerf.occupancy import OccupancyGrid
-from nerfaug.nerf.poses import PoseCorrections
+from nerfaug.nerf.poses import PoseCorrections, remove_global_motion
 from nerfaug.nerf.raymarch import march_dense
 from nerfaug.nerf.render import distortion_loss, ray_aabb, volume_render
 from nerfaug.nerf.train_state import load_state, save_state
@@ -62,6 +62,10 @@ class ObjectTrainConfig:
     """Weight of the alpha-vs-mask loss."""
     distortion: float = 0.0
     """Weight of the distortion loss (sharp surfaces: fewer samples per ray when rendering)."""
+    distortion_late: float = 0.0
+    """Distortion weight from `distortion_from` on (1e-3 measured -1.4 dB on orange_juice, no clear fps gain)."""
+    distortion_from: float = 0.75
+    """Fraction of the run after which `distortion_late` is on."""
     sparsity: float = 0.01
     """Weight of an L1 penalty on the object's alpha: what the background can explain stays background."""
     bg_lr_mult: float = 5.0
@@ -70,6 +74,8 @@ class ObjectTrainConfig:
     """Learn a per-frame SE(3) correction of every training camera."""
     pose_lr: float = 1e-3
     """Adam learning rate of the pose corrections (metres, radians)."""
+    pose_from: float = 0.2
+    """Fraction of the run after which the cameras move (the field gets some shape first)."""
     coarse_to_fine: float = 0.0
     """Fraction of the run over which finer tri-plane levels fade in (0 = all on from the start)."""
     support_margin: float = 0.001
@@ -97,6 +103,8 @@ class ObjectTrainConfig:
         need(self.holdout_every >= 0 and self.holdout_every != 1,
              f"holdout_every must be 0 (none) or >= 2, got {self.holdout_every}")
         need(0 <= self.coarse_to_fine < 1, f"coarse_to_fine must be in [0, 1), got {self.coarse_to_fine}")
+        need(0 <= self.pose_from < 1 and 0 <= self.distortion_from <= 1 and self.distortion_late >= 0,
+             "pose_from must be in [0, 1), distortion_from in [0, 1], distortion_late >= 0")
         need(self.mask_weight >= 0 and self.support_margin >= 0, "mask_weight and support_margin must be >= 0")
         need(self.save_every >= 1, f"save_every must be >= 1, got {self.save_every}")
         self.plane_resolutions = tuple(int(r) for r in self.plane_resolutions)
@@ -159,6 +167,7 @@ class _Trainer:
         self.rays = prepare.TrainRays(*(None if t is None else t.to(dev) for t in dataclasses.astuple(self.rays)))
         self.bg_only = self.bg_only.to(dev)
         self.step_len = float((box_hi - box_lo).max()) / cfg.march_steps
+        self.gauge_scale = float(self.T_train[:, :3, 3].norm(dim=-1).mean())
         self.opt = torch.optim.Adam([{"params": list(self.field.parameters()), "lr": cfg.lr},
                                      {"params": list(self.bg.parameters()), "lr": cfg.lr * cfg.bg_lr_mult}], betas=(0.9, 0.99), eps=1e-15)
         self.pose_opt = torch.optim.Adam(self.poses.parameters(), lr=cfg.pose_lr) if cfg.pose_refine else None
@@ -203,8 +212,9 @@ class _Trainer:
             jdx = self.bg_only[torch.randint(self.bg_only.numel(), (cfg.batch_rays,), generator=self.gen).to(dev)]
             ob, db = self.batch_rays(jdx, False)
             loss = loss + torch.mean((self.bg(ob, db) - self.rays.rgb[jdx]) ** 2)
-        if cfg.distortion > 0:  # in units of marching steps
-            loss = loss + cfg.distortion * distortion_loss(w, ts / self.step_len, deltas / self.step_len).mean()
+        w_dist = cfg.distortion + (cfg.distortion_late if prog >= cfg.distortion_from else 0.0)
+        if w_dist > 0:  # in units of marching steps
+            loss = loss + w_dist * distortion_loss(w, ts / self.step_len, deltas / self.step_len).mean()
         if cfg.sparsity > 0:
             loss = loss + cfg.sparsity * alpha.mean()
         if self.use_masks and cfg.mask_weight > 0:
@@ -216,8 +226,10 @@ class _Trainer:
             self.pose_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
-        if refine and self.step_i >= 50:  # let the field settle before the cameras move
+        if refine and prog >= cfg.pose_from:  # let the field settle before the cameras move
             self.pose_opt.step()
+            with torch.no_grad():  # fix the gauge: no common drift of all cameras
+                self.poses.xi.copy_(remove_global_motion(self.poses.xi, self.T_train, self.gauge_scale))
         per_ray = max(n_eval / self.n_rays, 1.0)
         self.n_rays = int(min(cfg.batch_rays, max(256, cfg.batch_points / per_ray)))
         if self.step_i % 16 == 15 and self.step_i >= 31:

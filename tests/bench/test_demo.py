@@ -1,0 +1,34 @@
+"""`nerfaug demo --quick` end to end: every stage real (lab, NeRF, erase, augment, policies, rollouts, report)."""
+
+import json
+
+import pytest
+
+from nerfaug.bench.demo import DemoConfig, run_demo
+
+
+def test_quick_demo_end_to_end(tmp_path):
+    out = tmp_path / "demo"
+    s = run_demo(DemoConfig(out=out, quick=True, threads=2))
+    assert set(s["results"]) == {"default/original", "default/novel", "nerfaug/original", "nerfaug/novel"}
+    for r in s["results"].values():
+        assert r["trials"] == 2 and 0 <= r["successes"] <= 2
+        lo, hi = r["ci95"]
+        assert 0 <= lo <= r["success_rate"] <= hi <= 1
+    for f in ("report.html", "report.md", "strip.png", "success.svg", "results.json", "timings.json"):
+        assert (out / f).is_file(), f
+    html = (out / "report.html").read_text()
+    assert "NeRF-Aug" in html and "strip.png" in html
+    timings = json.loads((out / "timings.json").read_text())
+    assert "erase original" in timings and "augment (render + composite)" in timings
+    # A rerun resumes from the cached stages instead of recomputing them.
+    s2 = run_demo(DemoConfig(out=out, quick=True, threads=2))
+    assert s2["results"] == s["results"]
+    assert json.loads((out / "timings.json").read_text())["train Default policy"]["cached"]
+
+
+def test_demo_bad_input():
+    with pytest.raises(ValueError, match="unknown task"):
+        DemoConfig(task="juggle")
+    with pytest.raises(ValueError, match="must differ"):
+        DemoConfig(task="lift_up_high", novel="orange_juice")
