@@ -1,0 +1,170 @@
+"""The erase stage's one flat config (its field docstrings are `nerfaug erase --help`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from nerfaug.augment.trajectory import GraspConfig
+from nerfaug.inpaint.train import BackgroundOptions
+from nerfaug.segment.gripper import GripperMaskConfig
+from nerfaug.segment.object_masks import MaskOptions
+
+# Fields that do not change what is computed: left out of the cache key.
+# Input files enter the key by their content hash, not their path.
+NOT_IN_KEY = ("dataset", "out", "device", "threads", "rebuild", "original", "prompts", "sam_checkpoint")
+# The fields each cached stage depends on (besides the inputs and the stages before it): changing a later
+# stage's field keeps the earlier stages' files.
+STAGE_FIELDS = {
+    "masks": ("roi_min", "roi_max", "sam_model_type", "grasp_signal", "close_below_m", "open_above_m",
+              "attach_radius_m", "settle_on_release", "never_grasped", "sigma_t_m", "sigma_r_rad", "held_sigma_scale",
+              "max_band_px", "grabcut_iters", "allow_other_object"),
+    "occluders": ("gripper_bins", "gripper_change_threshold", "gripper_max_changed_fraction", "bg_frame_stride", "seed"),
+    "background": ("fill", "bg_iters", "bg_rays", "bg_samples", "bg_height_m", "bg_max_extent_m"),
+}
+
+
+@dataclasses.dataclass
+class EraseConfig:
+    dataset: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="DEMOS")]
+    """Episode dataset with the original object (read only, never modified)."""
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))]
+    """Erase cache directory (created; a rerun with the same inputs resumes, other inputs rebuild it)."""
+    original: Path | None = None
+    """Model of the original object (`nerfaug object train` on a capture of it): masks are its alpha rendered at
+    the pose chain's T_obj_cam(t), refined by GrabCut. Without it, give --prompts or --roi-min/--roi-max."""
+    prompts: Path | None = None
+    """JSON of first-frame prompts {"<episode>": {"<camera>": {"box": [x0, y0, x1, y1]} | {"points": [[x, y]]}}}
+    (the camera level may be left out for a one-camera dataset): GrabCut, tracked by optical flow."""
+    roi_min: tuple[float, float, float] | None = None
+    """Without a model: corner of the original object's box in its own frame (metres, origin at the base centre),
+    projected through the pose chain into every frame as the prompt."""
+    roi_max: tuple[float, float, float] | None = None
+    """Opposite corner of that box."""
+    sam_checkpoint: Path | None = None
+    """Prompt path only: segment the first frame with Segment Anything from this checkpoint (needs the
+    segment-anything package; never downloaded) instead of GrabCut."""
+    sam_model_type: str = "vit_b"
+    """Segment Anything variant of the checkpoint: vit_b, vit_l or vit_h."""
+    fill: Literal["nerf", "telea", "ns"] = "nerf"
+    """How masked pixels are filled: the background NeRF (static cameras use their background plate), or OpenCV
+    inpainting (Telea / Navier-Stokes), the cheap fallback."""
+    grasp_signal: Literal["command", "opening"] = "command"
+    """Grasps from the gripper command (the last action column, for '+gripper' action spaces) or from the
+    measured opening with the thresholds below (as `nerfaug augment` reads them: both stages must agree)."""
+    close_below_m: float = GraspConfig.close_below_m
+    """The gripper counts as closed once its opening drops below this (metres)."""
+    open_above_m: float = GraspConfig.open_above_m
+    """...and open again once it rises above this (hysteresis)."""
+    attach_radius_m: float = GraspConfig.attach_radius_m
+    """A closing grasps the object only if the gripper origin is this close to the object's origin."""
+    settle_on_release: bool = GraspConfig.settle_on_release
+    """A released object is settled upright onto the support plane."""
+    never_grasped: bool = False
+    """The original object is static for the whole episode (e.g. the plate in serve_on_plate)."""
+    sigma_t_m: float = MaskOptions.sigma_t_m
+    """Pose translation uncertainty of the resting object (metres, one sigma): sizes GrabCut's band."""
+    sigma_r_rad: float = MaskOptions.sigma_r_rad
+    """Pose rotation uncertainty (radians, one sigma)."""
+    held_sigma_scale: float = MaskOptions.held_sigma_scale
+    """Uncertainty multiplier while the object is held (grasp slip)."""
+    max_band_px: float = MaskOptions.max_band_px
+    """Cap on GrabCut's band half-width in pixels."""
+    grabcut_iters: int = MaskOptions.grabcut_iters
+    """GrabCut iterations per frame (0: keep the rendered silhouette)."""
+    fill_grow_px: int = 2
+    """The filled region is the object mask grown by this many pixels (covers its soft edge and shadow line)."""
+    gripper_bins: int = GripperMaskConfig.n_bins
+    """Gripper-opening bins for the finger masks of wrist cameras."""
+    gripper_change_threshold: float = GripperMaskConfig.change_threshold
+    """A pixel 'changed' when its colour departs from its median by more than this (of 1.0)."""
+    gripper_max_changed_fraction: float = GripperMaskConfig.max_changed_fraction
+    """A wrist pixel is gripper when it changed in at most this fraction of frames (the world moves behind it)."""
+    bg_iters: int = 800
+    """Background NeRF optimisation steps."""
+    bg_rays: int = 2048
+    """Background NeRF rays per step."""
+    bg_samples: int = BackgroundOptions.samples_per_ray
+    """Volume samples per ray above the support plane."""
+    bg_height_m: float = 0.3
+    """Height of the background box above the support plane (metres)."""
+    bg_max_extent_m: float = 1.2
+    """Largest side of the background box in x and y (metres)."""
+    bg_frame_stride: int = 2
+    """Every n-th frame of each episode trains the background NeRF."""
+    harmonise: bool = True
+    """Carry the frame's shading at the hole's border (a moving shadow, exposure) into the rendered fill."""
+    static_plate: bool = False
+    """Static cameras fill from their background plate (per-pixel median of object-free observations) instead of
+    the NeRF; measured worse in the lab (the gripper hovers over the object's place, so the median keeps it)."""
+    allow_other_object: bool = False
+    """Accept an original-object model whose name differs from the dataset's object_name."""
+    device: str = "cpu"
+    """Torch device for rendering and the background NeRF (cpu, cuda, ...)."""
+    threads: int = 0
+    """Torch threads for a GPU run's CPU side (0: all cores). On the CPU the NeRF work runs on one thread with
+    denormals flushed: measured 50x faster than two threads that compute on denormal floats."""
+    seed: int = 0
+    """Seed of the background NeRF and of frame subsampling."""
+    rebuild: bool = False
+    """Discard an existing cache at --out and compute everything again."""
+
+    def __post_init__(self) -> None:
+        modes = [self.original is not None, self.prompts is not None, self.roi_min is not None]
+        if not any(modes):
+            raise ValueError("erase: say how to find the original object: --original MODEL (recommended), "
+                             "--prompts PROMPTS.json, or --roi-min X Y Z --roi-max X Y Z")
+        if self.original is not None and (self.prompts is not None or self.roi_min is not None):
+            raise ValueError("erase: give either --original or the prompt options (--prompts, --roi-*), not both")
+        if (self.roi_min is None) != (self.roi_max is None):
+            raise ValueError("erase: --roi-min and --roi-max go together")
+        if self.roi_min is not None and not all(a < b for a, b in zip(self.roi_min, self.roi_max)):
+            raise ValueError(f"erase: --roi-min {self.roi_min} must be below --roi-max {self.roi_max} on every axis")
+        if self.sam_checkpoint is not None and self.prompts is None:
+            raise ValueError("erase: --sam-checkpoint needs --prompts (it segments the prompted first frames)")
+        if self.fill_grow_px < 0 or self.bg_frame_stride < 1 or self.threads < 0:
+            raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0 are required")
+        if not (self.bg_height_m > 0 and self.bg_max_extent_m > 0):
+            raise ValueError("erase: --bg-height-m and --bg-max-extent-m must be > 0")
+        for p in (self.original, self.prompts, self.sam_checkpoint):
+            if p is not None and not Path(p).exists():
+                raise FileNotFoundError(f"erase: {p} does not exist")
+        if Path(self.out).resolve() == Path(self.dataset).resolve():
+            raise ValueError("erase: --out must differ from the dataset directory (the demos are never modified)")
+        # The sub-configs validate their own ranges, with their own messages.
+        self.grasp(), self.mask_options(), self.gripper_options(), self.background_options()
+
+    def grasp(self) -> GraspConfig:
+        return GraspConfig(close_below_m=self.close_below_m, open_above_m=self.open_above_m,
+                           attach_radius_m=self.attach_radius_m, settle_on_release=self.settle_on_release,
+                           never_grasped=self.never_grasped, signal=self.grasp_signal)
+
+    def mask_options(self) -> MaskOptions:
+        return MaskOptions(self.sigma_t_m, self.sigma_r_rad, self.held_sigma_scale, max_band_px=self.max_band_px,
+                           grabcut_iters=self.grabcut_iters)
+
+    def gripper_options(self) -> GripperMaskConfig:
+        return GripperMaskConfig(n_bins=self.gripper_bins, change_threshold=self.gripper_change_threshold,
+                                 max_changed_fraction=self.gripper_max_changed_fraction)
+
+    def background_options(self) -> BackgroundOptions:
+        return BackgroundOptions(iters=self.bg_iters, rays_per_batch=self.bg_rays, samples_per_ray=self.bg_samples,
+                                 seed=self.seed)
+
+    def stage_dicts(self) -> dict[str, dict]:
+        """Cumulative config of each stage: masks, occluders, background, final (= key_dict)."""
+        full, out, acc = self.key_dict(), {}, {}
+        for stage, names in STAGE_FIELDS.items():
+            acc.update({k: full[k] for k in names})
+            out[stage] = dict(acc)
+        out["final"] = full
+        return out
+
+    def key_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        for k in NOT_IN_KEY:
+            d.pop(k)
+        return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}

@@ -1,0 +1,197 @@
+"""The erase stage's steps, each a function of arrays and models (the order lives in `augment.erase`).
+
+1. `episode_masks`: pose chain (eq. 1-3) and first-pass object masks of one episode, every camera.
+2. `fit_occluders`: finger masks of wrist cameras (still pixels not explained by the object) and background
+   plates of static cameras, from frames of all episodes.
+3. `fit_background`: the background NeRF on all frames with object and gripper pixels left out.
+4. `erase_episode`: final masks and object-free frames of one episode.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+
+from nerfaug.augment import trajectory
+from nerfaug.geometry.pose_chain import T_obj_cam as chain_T_obj_cam
+from nerfaug.inpaint.background import BackgroundModel, auto_box, render_rays_fast
+from nerfaug.inpaint.harmonise import harmonise
+from nerfaug.inpaint.opencv_fill import fill_opencv
+from nerfaug.inpaint.plate import estimate_plate
+from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
+from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
+from nerfaug.segment.object_masks import masks_from_model
+from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
+from nerfaug.segment.refine import _disk, feather
+
+
+def held_mask(events, T: int) -> np.ndarray:
+    held = np.zeros(T, bool)
+    for e in events:
+        if e.attached:
+            held[e.t_grasp:e.t_release] = True
+    return held
+
+
+def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, prompts: dict | None = None,
+                  sam=None) -> dict:
+    """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "explained": {cam: uint8 {0, 1}}}."""
+    where = f"episode {i}"
+    T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
+    poses = trajectory.camera_poses(meta, ep.T_world_gripper)
+    held = held_mask(events, len(T_wo))
+    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "explained": {}}
+    for cam in meta.cameras:
+        frames, intr = ep.frames[cam.name], cam.intrinsics
+        T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
+        if model is not None:
+            m, expl = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(), device=cfg.device)
+        else:
+            m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
+                              f"{where}, camera {cam.name!r}")
+            expl = (m > 127).astype(np.uint8)
+        out["mask"][cam.name], out["explained"][cam.name] = m, expl
+    return out
+
+
+def _prompt_masks(frames, intr, T_oc, cfg, prompt, sam, where: str) -> np.ndarray:
+    boxes = visible = None
+    if cfg.roi_min is not None:
+        boxes, visible = roi_boxes(intr, T_oc, np.array(cfg.roi_min), np.array(cfg.roi_max))
+    if prompt is not None:
+        prompt.check(intr.width, intr.height, f"{where}, frame 0")
+        first = sam(frames[0], prompt) if sam is not None else segment_prompt(frames[0], prompt)
+    elif boxes is not None:
+        if not visible[0]:
+            first = np.zeros(frames.shape[1:3], np.uint8)
+        else:
+            from nerfaug.segment.prompt import Prompt
+
+            first = segment_prompt(frames[0], Prompt(tuple(float(v) for v in boxes[0])))
+    else:
+        raise ValueError(f"{where}: no prompt for this episode and camera in the prompts file, and no "
+                         f"--roi-min/--roi-max box; give one of them")
+    return feather(track(frames, first, boxes=boxes, visible=visible))
+
+
+def fit_occluders(meta, samples: dict, cfg) -> dict:
+    """samples {cam: {"frames": [uint8 [n, H, W, 3]], "opening": [[n]], "mask": [uint8], "explained": [uint8]}}
+    -> {cam: GripperModel (wrist) or (plate uint8 [H, W, 3], valid bool [H, W]) (static)}."""
+    out = {}
+    for cam in meta.cameras:
+        s = samples[cam.name]
+        if cam.mount == "wrist":
+            world = (cam.intrinsics, s["T_world_cam"], meta.support_z)
+            out[cam.name] = estimate_gripper_model(s["frames"], s["opening"], cfg.gripper_options(),
+                                                   objects=s["mask"], rng_seed=cfg.seed,
+                                                   world=world)
+        else:
+            frames = np.concatenate(s["frames"])
+            obj = np.concatenate(s["mask"]) > 0
+            obj = np.stack([cv2.dilate(m.astype(np.uint8), _disk(3)) > 0 for m in obj]) if len(obj) else obj
+            out[cam.name] = estimate_plate(frames, obj)
+    return out
+
+
+def occluder_masks(cam, occ, frames: np.ndarray, opening: np.ndarray, mask_obj: np.ndarray, cfg) -> np.ndarray:
+    """uint8 [T, H, W] {0, 255}: fingers (wrist) or the moving robot (static) in front of the scene."""
+    if cam.mount == "wrist":
+        return occ.masks_for(opening)
+    plate, valid = occ
+    return robot_masks(frames, plate, valid, cfg.gripper_change_threshold, exclude=(mask_obj > 0).astype(np.uint8))
+
+
+def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> BackgroundModel:
+    """Train the background NeRF on the sampled frames with object (grown 3 px) and occluder pixels left out."""
+    groups, box_poses, dirs = [], [], {}
+    for cam in meta.cameras:
+        s = samples[cam.name]
+        frames = np.concatenate(s["frames"])
+        if not len(frames):
+            continue
+        mask = np.concatenate(s["mask"])
+        opening = np.concatenate(s["opening"])
+        occ = occluder_masks(cam, occluders[cam.name], frames, opening, mask, cfg)
+        bad = np.stack([cv2.dilate((m > 0).astype(np.uint8), _disk(3)) for m in mask]) | (occ > 0)
+        d = unit_rays_cam(cam.intrinsics)
+        dirs[cam.name] = d
+        T_wc = np.concatenate(s["T_world_cam"])
+        groups.append(RayGroup(torch.from_numpy(d), torch.from_numpy(frames), torch.from_numpy(bad == 0),
+                               torch.tensor(T_wc, dtype=torch.float32)))
+        if cam.mount == "wrist" or not any(c.mount == "wrist" for c in meta.cameras):
+            box_poses.append((T_wc, d))
+    T_all = np.concatenate([p for p, _ in box_poses])
+    d_few = box_poses[0][1][::8, ::8].reshape(-1, 3)
+    lo, hi = auto_box(T_all, d_few, meta.support_z, cfg.bg_height_m, cfg.bg_max_extent_m)
+    return train_background(RaySet(groups), lo, hi, cfg.background_options(), cfg.device, progress)
+
+
+def _fill_nerf(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
+               device: str, chunk: int = 1 << 15) -> np.ndarray:
+    """Render the background model at the region's pixels of every frame -> uint8 [T, H, W, 3] (0 elsewhere)."""
+    T, H, W = region.shape
+    out = np.zeros((T, H, W, 3), np.uint8)
+    f, v, u = np.nonzero(region)
+    if not len(f):
+        return out
+    R = torch.tensor(T_world_cam[f, :3, :3], dtype=torch.float32)
+    d = torch.einsum("nij,nj->ni", R, torch.from_numpy(dirs[v, u]))
+    o = torch.tensor(T_world_cam[f, :3, 3], dtype=torch.float32)
+    rgb = torch.cat([render_rays_fast(bg, o[s:s + chunk].to(device), d[s:s + chunk].to(device)).cpu()
+                     for s in range(0, len(o), chunk)])
+    out[f, v, u] = (rgb.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
+    return out
+
+
+def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
+    """-> the cache entry of one episode: object_free, mask_object, mask_gripper per camera, pose chain."""
+    poses = trajectory.camera_poses(meta, ep.T_world_gripper)
+    entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
+             "object_free": {}, "mask_object": {}, "mask_gripper": {}}
+    for cam in meta.cameras:
+        frames = ep.frames[cam.name]
+        occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg)
+        mask = np.where(occ > 0, 0, stage["mask"][cam.name]).astype(np.uint8)
+        k = _disk(cfg.fill_grow_px) if cfg.fill_grow_px > 0 else np.ones((1, 1), np.uint8)
+        region = np.stack([cv2.dilate((m > 127).astype(np.uint8), k) for m in mask]) & (occ == 0)
+        w = feather(region).astype(np.float32) / 255.0
+        w[occ > 0] = 0.0
+        if cfg.fill == "nerf":
+            hole = w > 0
+            ring = np.stack([cv2.dilate(h.astype(np.uint8), _disk(4)) > 0 for h in hole])
+            fill = _fill_nerf(bg, cam.intrinsics, poses[cam.name], ring, unit_rays_cam(cam.intrinsics), cfg.device)
+            if cam.mount == "static" and cfg.static_plate:
+                plate, valid = occluders[cam.name]
+                fill = np.where(valid[None, ..., None], plate[None], fill)
+            if cfg.harmonise:
+                known = (mask == 0) & (occ == 0)
+                fill = np.stack([harmonise(f, r, h, k) for f, r, h, k in zip(frames, fill, hole, known)])
+        else:
+            fill = np.stack([fill_opencv(f, m, cfg.fill) for f, m in zip(frames, (w > 0).astype(np.uint8))])
+        free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
+        entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
+        entry["mask_object"][cam.name] = mask
+        entry["mask_gripper"][cam.name] = occ.astype(np.uint8)
+    return entry
+
+
+def occluders_to_arrays(occluders: dict) -> dict[str, np.ndarray]:
+    out = {}
+    for cam, occ in occluders.items():
+        if isinstance(occ, GripperModel):
+            out.update({f"{cam}/gripper_{k}": v for k, v in occ.to_arrays().items()})
+        else:
+            out[f"{cam}/plate"], out[f"{cam}/plate_valid"] = occ[0], occ[1].astype(np.uint8)
+    return out
+
+
+def occluders_from_arrays(d, meta) -> dict:
+    out = {}
+    for cam in meta.cameras:
+        if cam.mount == "wrist":
+            out[cam.name] = GripperModel.from_arrays({"edges": d[f"{cam.name}/gripper_edges"],
+                                                      "masks": d[f"{cam.name}/gripper_masks"]})
+        else:
+            out[cam.name] = (d[f"{cam.name}/plate"], d[f"{cam.name}/plate_valid"].astype(bool))
+    return out

@@ -1,0 +1,97 @@
+"""Original-object masks from its model: render alpha at the pose chain's T_obj_cam(t), refine with GrabCut.
+
+`model` is anything with `render(intr, T_obj_cam [B, 4, 4] float32 tensor) -> (rgb [B, H, W, 3], alpha [B, H, W],
+depth [B, H, W])`, as `nerfaug.nerf.ObjectModel` has (tests pass an analytic one). The band GrabCut may move the
+boundary in is the pose uncertainty projected to pixels, larger while the object is held (grasp slip).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from nerfaug.geometry.camera import Intrinsics
+from nerfaug.geometry.se3 import inv_T
+from nerfaug.segment.refine import feather, refine_mask, uncertainty_radius_px
+
+
+@dataclasses.dataclass(frozen=True)
+class MaskOptions:
+    """How a rendered silhouette becomes a mask (a subset of EraseConfig)."""
+
+    sigma_t_m: float = 0.003
+    """Pose translation uncertainty of the resting object (metres, one sigma)."""
+    sigma_r_rad: float = 0.03
+    """Pose rotation uncertainty (radians, one sigma)."""
+    held_sigma_scale: float = 1.5
+    """Uncertainty multiplier while the object is held (grasp slip)."""
+    n_sigma: float = 2.0
+    """Band half-width in sigmas."""
+    max_band_px: float = 10.0
+    """Cap on the band half-width in pixels (a camera right at the object)."""
+    grabcut_iters: int = 3
+    """GrabCut iterations per frame (0: keep the rendered silhouette, no refinement)."""
+    explain_threshold: float = 0.2
+    """A pixel inside the silhouette is 'explained' by the model when its colour is within this (of 1.0) of the
+    render's: what is still in a wrist view and not explained is in front of the object (the fingers)."""
+    chunk_frames: int = 16
+    """Frames rendered per model call."""
+
+    def __post_init__(self) -> None:
+        if min(self.sigma_t_m, self.sigma_r_rad) < 0 or self.held_sigma_scale < 1 or self.n_sigma <= 0:
+            raise ValueError("MaskOptions: sigmas >= 0, held_sigma_scale >= 1 and n_sigma > 0 are required")
+        if self.grabcut_iters < 0 or self.chunk_frames < 1 or self.max_band_px < 1:
+            raise ValueError("MaskOptions: grabcut_iters >= 0, chunk_frames >= 1, max_band_px >= 1 are required")
+        if not 0 < self.explain_threshold <= 1:
+            raise ValueError(f"MaskOptions.explain_threshold must be in (0, 1], got {self.explain_threshold}")
+
+
+def render_model(model, intr: Intrinsics, T_obj_cam: np.ndarray, chunk: int, device: str = "cpu"):
+    """-> rgb uint8 [T, H, W, 3], alpha float32 [T, H, W], depth float32 [T, H, W] at every pose (no grad)."""
+    rgbs, alphas, depths = [], [], []
+    for s in range(0, len(T_obj_cam), chunk):
+        with torch.no_grad():
+            c, a, d = model.render(intr, torch.tensor(T_obj_cam[s:s + chunk], dtype=torch.float32, device=device))
+        rgbs.append((c.float().clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy())
+        alphas.append(a.float().cpu().numpy())
+        depths.append(d.float().cpu().numpy())
+    H, W = intr.height, intr.width
+    if not alphas:
+        z = np.zeros((0, H, W), np.float32)
+        return np.zeros((0, H, W, 3), np.uint8), z, z
+    return np.concatenate(rgbs), np.concatenate(alphas), np.concatenate(depths)
+
+
+def masks_from_model(
+    model, intr: Intrinsics, frames: np.ndarray, T_obj_cam: np.ndarray, held: np.ndarray, radius_m: float,
+    opts: MaskOptions, occluders: np.ndarray | None = None, device: str = "cpu",
+) -> tuple[np.ndarray, np.ndarray]:
+    """One camera of one episode -> (soft mask uint8 [T, H, W], explained uint8 [T, H, W] {0, 1}).
+
+    frames uint8 [T, H, W, 3]; T_obj_cam [T, 4, 4]; held bool [T] (object in the gripper); radius_m the object's
+    bounding radius; occluders uint8 [T, H, W] (> 0: in front of the object, never object).
+    """
+    rgb, alpha, depth = render_model(model, intr, T_obj_cam, opts.chunk_frames, device)
+    z_origin = inv_T(T_obj_cam)[:, 2, 3]
+    out = np.zeros(alpha.shape, np.uint8)
+    diff = np.abs(frames.astype(np.int16) - rgb.astype(np.int16)).max(axis=-1)
+    explained = ((alpha >= 0.5) & (diff <= opts.explain_threshold * 255)).astype(np.uint8)
+    for t in range(len(alpha)):
+        sil = alpha[t] >= 0.5
+        if not sil.any():
+            continue
+        occ = None if occluders is None else (occluders[t] > 127).astype(np.uint8)
+        if opts.grabcut_iters == 0:
+            m = (sil & (occ == 0 if occ is not None else True)).astype(np.uint8)
+        else:
+            z = float(np.median(depth[t][sil])) if np.isfinite(depth[t][sil]).all() else float(z_origin[t])
+            scale = opts.held_sigma_scale if held[t] else 1.0
+            r = uncertainty_radius_px(intr, z, scale * opts.sigma_t_m, scale * opts.sigma_r_rad, radius_m,
+                                      opts.n_sigma, max_px=opts.max_band_px)
+            m = refine_mask(frames[t], alpha[t], r, occluder=occ, iters=opts.grabcut_iters, explained=explained[t])
+        out[t] = feather(m)
+        if occ is not None:
+            out[t][occ > 0] = 0
+    return out, explained

@@ -1,0 +1,58 @@
+import numpy as np
+
+from nerfaug.segment.gripper import GripperMaskConfig, GripperModel, estimate_gripper_model, fill_holes
+
+
+def _episode(rng, T=60, H=32, W=32, finger_shift=0):
+    """A moving random world with a fixed dark overlay (palm + two fingers) whose fingers move inwards
+    by finger_shift px when the gripper closes (opening < 0.05)."""
+    frames = (rng.random((T, H, W, 3)) * 255).astype(np.uint8)
+    opening = np.where(np.arange(T) < T // 2, 0.085, 0.04)
+    truth = np.zeros((T, H, W), bool)
+    for t in range(T):
+        s = finger_shift if opening[t] < 0.05 else 0
+        truth[t, 26:, :] = True  # palm along the bottom border
+        truth[t, 14:26, 4 + s:8 + s] = True
+        truth[t, 14:26, 24 - s:28 - s] = True
+    frames[truth] = (30, 30, 34)
+    return frames, opening, truth
+
+
+def _iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+def test_fixed_overlay_is_found_per_opening():
+    rng = np.random.default_rng(0)
+    eps = [_episode(rng, finger_shift=3) for _ in range(3)]
+    model = estimate_gripper_model([e[0] for e in eps], [e[1] for e in eps], GripperMaskConfig(n_bins=2, grow_px=0))
+    for frames, opening, truth in eps:
+        est = model.masks_for(opening) > 0
+        assert _iou(est[0], truth[0]) > 0.95  # open
+        assert _iou(est[-1], truth[-1]) > 0.95  # closed: fingers moved
+    arr = GripperModel.from_arrays(model.to_arrays())
+    np.testing.assert_array_equal(arr.masks_for(eps[0][1]), model.masks_for(eps[0][1]))
+
+
+def test_a_still_object_is_not_gripper():
+    rng = np.random.default_rng(1)
+    frames, opening, truth = _episode(rng, finger_shift=0)
+    held = np.zeros(frames.shape[:3], np.uint8)
+    held[:, 0:10, 12:20] = 255  # a held object: as still as the fingers (and touching the border)
+    frames[held > 0] = (200, 40, 40)
+    cfg = GripperMaskConfig(n_bins=1, grow_px=0, min_frames_per_bin=10)
+    without = estimate_gripper_model([frames], [opening], cfg).masks_for(opening) > 0
+    assert without[0, 5, 15]  # by stillness alone it would be gripper
+    est = estimate_gripper_model([frames], [opening], cfg, objects=[held]).masks_for(opening) > 0
+    assert not est[0, 0:10, 12:20].any()
+    assert _iou(est[0], truth[0]) > 0.95
+
+
+def test_fill_holes():
+    m = np.zeros((9, 9), bool)
+    m[2:7, 2:7] = True
+    m[4, 4] = False
+    assert fill_holes(m)[4, 4]
+    m2 = m.copy()
+    m2[4, 2:5] = False  # a channel to the outside: not a hole any more
+    assert not fill_holes(m2)[4, 4]
