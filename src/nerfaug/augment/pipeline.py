@@ -100,6 +100,8 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     writer = DatasetWriter(out_root, meta)  # validates/creates meta; resumes when it matches
     todo = [i for i in reader.indices if i not in set(writer.indices)]
     opts = cfg.render_options()
+    if opts.align_grasp_height and not opts.original_height_m:  # erase measured the original from its model
+        opts = dataclasses.replace(opts, original_height_m=cache.meta.get("original_height_m"))
     records, t_start = [], time.perf_counter()
     task = progress.add_task(f"augment {name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
     workers = min(cfg.workers, max(1, len(todo)))
