@@ -1,0 +1,502 @@
+"""`nerfaug bench augment`: how close augmented demos come to the lab's ground truth, against a naive 2D
+baseline, and what each stage costs (the layouts of the paper's Tables 2 and 3).
+
+Per task: record demos of the original object -> capture + learn the original and each novel object ->
+erase the original -> augment with each novel object -> ground truth (`nerfaug sim groundtruth`: the same
+trajectories re-rendered with the novel object where the augmentation assumes it). Scored per task, object and
+camera against that ground truth: full-frame PSNR and SSIM, PSNR inside the object's region (GT novel mask |
+our mask, dilated), mask IoU (our M > 0.5 vs GT); the same for the 2D baseline (`augment.baseline2d`) and for the
+unchanged demo. Every stage is cached under --out (a rerun resumes and keeps the first run's timings).
+
+Reproduce: `nerfaug bench augment --out runs/bench/augment --tasks lift_up_high serve_on_plate --episodes 3`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+from nerfaug.bench import lab, report
+from nerfaug.bench.metrics import frame_fidelity, psnr_from_mse
+
+PSNR_TARGET_DB, IOU_TARGET = 30.0, 0.90
+PAPER = ("per the issue's summary of the paper (A4000 GPU): erase (segmentation + inpainting) 15-32 min per task "
+         "(Table 3); nerfacto object training 3-5 min, 4,000 steps (Table 3)")
+PAPER_ERASE, PAPER_NERF = "15-32 min per task", "3-5 min (4,000 steps)"
+
+
+@dataclasses.dataclass
+class AugmentBenchConfig:
+    """Fidelity of augmented demos vs lab ground truth, a 2D baseline, and time per stage."""
+
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("runs/bench/augment")
+    """Work and report folder (every stage cached here; a rerun resumes)."""
+    tasks: tuple[str, ...] = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
+    """Lab tasks to run (see `nerfaug sim list`)."""
+    objects: tuple[str, ...] = ()
+    """Novel objects: NAME (every task) or TASK:NAME (that task only); empty = each task's own novel objects."""
+    episodes: int = 4
+    """Demos per task for the fidelity figures (the 30-demo timing is extrapolated from measured per-frame rates)."""
+    throughput_demos: int = 30
+    """Demos per task the render + composite time is extrapolated to (the target: <= 60 s per object)."""
+    nerf_seconds: float = 45.0
+    """Training budget of each object NeRF (seconds)."""
+    views: int = 100
+    """Capture views per object."""
+    cameras: tuple[str, ...] = ("wrist",)
+    """Cameras recorded and scored: wrist and optionally static."""
+    pose_noise: bool = False
+    """Augment with the per-step pose noise (eq. 3's augmentation) on; off by default, because the ground truth
+    has the object at the noise-free pose, so noise would be scored as error."""
+    dilate_px: int = 3
+    """The object region for region PSNR is (GT mask | our mask) grown by this many pixels."""
+    strip_frames: int = 6
+    """Frames per row of the frame strips."""
+    device: str = "cpu"
+    """Torch device (cpu or cuda)."""
+    threads: int = 0
+    """Torch CPU threads (0: all cores)."""
+    seed: int = 0
+    """First recording seed."""
+    aligned_diagnostic: bool = True
+    """Also score ours re-rendered with the model's canonical frame mapped onto the lab's object frame (from the
+    capture's gt_object.json): how much of the error is the frame convention, not the NeRF."""
+    fast_erase: bool = False
+    """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
+    quick: bool = False
+    """Smoke settings: at most 2 demos, 40 views, 15 s NeRFs, --fast-erase, the first novel object only unless
+    --objects says otherwise."""
+
+    def __post_init__(self) -> None:
+        from nerfaug.sim.tasks import get_task
+
+        for t in self.tasks:
+            get_task(t)
+        for o in self.objects:
+            if ":" in o:
+                get_task(o.split(":", 1)[0])
+        if not self.tasks:
+            raise ValueError("bench augment: give at least one --tasks")
+        if self.episodes < 1 or self.throughput_demos < 1 or self.views < 8 or self.nerf_seconds <= 0:
+            raise ValueError("bench augment: need --episodes >= 1, --throughput-demos >= 1, --views >= 8, "
+                             "--nerf-seconds > 0")
+        if not set(self.cameras) <= {"wrist", "static"} or not self.cameras:
+            raise ValueError(f"bench augment: --cameras must be a non-empty subset of (wrist, static), got {self.cameras}")
+        if self.dilate_px < 0 or self.strip_frames < 1:
+            raise ValueError("bench augment: need --dilate-px >= 0 and --strip-frames >= 1")
+        if self.quick:
+            self.episodes, self.views, self.nerf_seconds = min(self.episodes, 2), min(self.views, 40), min(self.nerf_seconds, 15.0)
+            self.fast_erase = True
+
+    def novel_for(self, task: str) -> list[str]:
+        from nerfaug.sim.tasks import get_task
+
+        t = get_task(task)
+        picked = [o.split(":", 1)[-1] for o in self.objects if ":" not in o or o.split(":", 1)[0] == task]
+        picked = picked or (list(t.novel[:1]) if self.quick else list(t.novel))
+        bad = [o for o in picked if o == t.original]
+        if bad:
+            raise ValueError(f"bench augment: {task}: the novel object must differ from the original {t.original!r}")
+        return list(dict.fromkeys(picked))
+
+
+# ---------------------------------------------------------------------------------------------- stages
+def _n_episodes(path: Path) -> int:
+    return len(list(Path(path).glob("episode_*.hdf5"))) if Path(path).is_dir() else 0
+
+
+def _object_model(cfg, clock, obj: str) -> tuple[Path, Path]:
+    # The model directory is named after the object: augment/erase name a model by its provenance's object name,
+    # else by its directory, and train_object does not record the capture's object name (yet).
+    cap, mdl = cfg.out / "objects" / "captures" / obj, cfg.out / "objects" / "models" / obj
+    with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
+        lab.capture_object(obj, cap, cfg.views, 128)
+    with clock.stage(f"NeRF {obj}", (mdl / "config.json").is_file()):
+        lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device)
+    return cap, mdl
+
+
+def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
+    """Augment with one object (resumes); per-frame timing of the first run that wrote episodes is kept."""
+    from nerfaug.augment.config import AugmentConfig
+    from nerfaug.augment.pipeline import run_augment
+
+    noise = {} if cfg.pose_noise else {"noise_t_m": 0.0, "noise_r_deg": 0.0}
+    out = task_dir / ("augmented_noise" if cfg.pose_noise else "augmented")
+    r = run_augment(AugmentConfig(dataset=task_dir / "demos", objects=[model], erase_cache=task_dir / "erase", out=out,
+                                  never_grasped=never_grasped, device=cfg.device, **noise))[0]
+    stats = Path(r["out"]) / "bench_timing.json"
+    if r["frames"]:
+        report.save_json(stats, {"frames": r["frames"], "seconds": r["seconds"], "skipped": r["skipped"]})
+    saved = json.loads(stats.read_text()) if stats.is_file() else {"frames": 0, "seconds": 0.0, "skipped": []}
+    return {**saved, "out": r["out"]}
+
+
+def _erase(cfg, clock, d: Path, original: Path, static: bool, task_name: str) -> dict:
+    """Run (or resume) the erase stage; keep the timings of the run that computed the cache with this key."""
+    meta_path, saved_path, name = d / "erase" / "erase.json", d / "erase_timings.json", f"{task_name}: erase"
+    t0 = time.perf_counter()
+    lab.erase(d / "demos", original, d / "erase", static, cfg.fast_erase, cfg.device)
+    seconds, meta = time.perf_counter() - t0, json.loads(meta_path.read_text())
+    saved = json.loads(saved_path.read_text()) if saved_path.is_file() else {}
+    if saved.get("key") != meta["key"]:  # computed now (a resumed partial cache: its last run's share only)
+        saved = {**meta.get("timings_s", {}), "key": meta["key"], "seconds": round(seconds, 2)}
+        report.save_json(saved_path, saved)
+    clock.rows[name] = {"seconds": saved["seconds"], "cached": saved.get("seconds") != round(seconds, 2)}
+    return saved
+
+
+def _groundtruth(cfg, task_dir: Path, novel: list[str]) -> Path:
+    from nerfaug.sim.groundtruth import GroundTruthConfig, groundtruth
+
+    gt, n = task_dir / "gt", _n_episodes(task_dir / "demos")
+    missing = [o for o in novel if _n_episodes(gt / f"novel_{o}") < n]
+    if missing or _n_episodes(gt / "no_object") < n:
+        groundtruth(GroundTruthConfig(task_dir / "demos", gt, tuple(missing or novel[:1]), overwrite=True))
+    return gt
+
+
+def _render_opts(cfg, task_dir: Path):
+    """The augment stage's RenderOptions for this bench (AugmentConfig's defaults, pose noise per --pose-noise)."""
+    from nerfaug.augment.config import AugmentConfig
+
+    # objects= only has to exist for the config's checks; render_options() does not read it.
+    opts = AugmentConfig(dataset=task_dir / "demos", objects=[task_dir / "erase"], erase_cache=task_dir / "erase",
+                         out=task_dir / "unused", device=cfg.device).render_options()
+    return opts if cfg.pose_noise else dataclasses.replace(opts, noise_t_m=0.0, noise_r_rad=0.0)
+
+
+def T_simobj_nerfobj(capture_dir: Path, model) -> np.ndarray | None:
+    """Diagnostic only (lab ground truth): the model's canonical frame in the simulator's object frame, from the
+    capture's gt_object.json. Identity when the two conventions agree; None without the file."""
+    from nerfaug.geometry.se3 import inv_T
+
+    p = Path(capture_dir) / "gt_object.json"
+    if not p.is_file():
+        return None
+    return inv_T(np.asarray(json.loads(p.read_text())["T_world_obj"], dtype=np.float64)) @ model.T_world_obj_capture
+
+
+def _render_rate(cfg, task_dir: Path, model_path: Path, index: int, frames: int = 16, repeats: int = 3) -> float:
+    """Frames/s of render + composite alone (no file I/O): `render_episode` on `frames` time steps spread evenly
+    over one episode (so near and far, held and resting views all count), median of `repeats` runs."""
+    import types
+
+    import torch
+
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.augment.render import render_episode
+    from nerfaug.data.episodes import DatasetReader
+    from nerfaug.nerf.model import ObjectModel
+
+    reader = DatasetReader(task_dir / "demos")
+    ep, entry = reader.load(index), EraseCache(task_dir / "erase").load(index)
+    ts = np.unique(np.linspace(0, ep.num_steps - 1, frames).round().astype(int))
+    sub_ep = types.SimpleNamespace(T_world_gripper=ep.T_world_gripper[ts])  # all render_episode reads of it
+    sub = {"T_world_obj": entry["T_world_obj"][ts], "grasp_events": [],
+           **{g: {c: x[ts] for c, x in entry[g].items()} for g in ("object_free", "mask_object", "mask_gripper")}}
+    opts, model = _render_opts(cfg, task_dir), ObjectModel.load(model_path, device=cfg.device)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            render_episode(model, reader.meta, sub_ep, sub, opts, 0)
+        times.append(time.perf_counter() - t0)
+    return len(ts) * len(reader.meta.cameras) / statistics.median(times)
+
+
+# ---------------------------------------------------------------------------------------------- scoring
+def _pool(parts: list[dict]) -> dict:
+    """Frame-weighted means of per-episode fidelity dicts; region PSNR and pooled IoU from summed counts."""
+    if not parts:
+        return {k: float("nan") for k in ("psnr", "ssim", "region_psnr", "iou", "iou_pooled")} | {"frames": 0}
+    f = np.array([p["frames"] for p in parts], float)
+    fi = np.array([p["iou_frames"] for p in parts], float)
+    n, union = sum(p["region_count"] for p in parts), sum(p["union"] for p in parts)
+    ious = [p["iou"] for p in parts if p["iou_frames"]]
+    return {"psnr": float(np.average([p["psnr"] for p in parts], weights=f)),
+            "ssim": float(np.average([p["ssim"] for p in parts], weights=f)),
+            "region_psnr": psnr_from_mse(sum(p["region_sse"] for p in parts) / n) if n else float("nan"),
+            "iou": float(np.average(ious, weights=fi[fi > 0])) if ious else float("nan"),
+            "iou_pooled": sum(p["inter"] for p in parts) / union if union else float("nan"),
+            "frames": int(f.sum()), "min_frame_psnr": float(min(min(p["per_frame_psnr"]) for p in parts))}
+
+
+def _score_object(cfg, task_dir: Path, aug_dir: Path, obj: str, crops, strips: dict, aligned=None) -> dict:
+    """Ours, the 2D baseline and the unchanged demo vs ground truth, per camera, pooled over episodes.
+    aligned: (model, capture dir) to also score ours re-rendered with the model's frame mapped onto the lab's
+    object frame (a diagnostic of the canonical-frame convention; it uses the lab's ground truth)."""
+    from nerfaug.augment.baseline2d import baseline_episode
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.augment.render import episode_seed, render_episode
+    from nerfaug.augment.trajectory import T_obj_cam_per_camera
+    from nerfaug.data.episodes import DatasetReader
+
+    demos, aug = DatasetReader(task_dir / "demos"), DatasetReader(aug_dir)
+    gt, cache = DatasetReader(task_dir / "gt" / f"novel_{obj}"), EraseCache(task_dir / "erase")
+    D = T_simobj_nerfobj(aligned[1], aligned[0]) if aligned else None
+    res = {c: {"ours": [], "aligned": [], "baseline": [], "unchanged": [], "baseline_skipped": 0} for c in cfg.cameras}
+    for k, i in enumerate(aug.indices):
+        ep, a, g, entry = demos.load(i), aug.load(i), gt.load(i), cache.load(i)
+        T_oc = T_obj_cam_per_camera(demos.meta, ep, entry["T_world_obj"])
+        if D is not None:
+            fixed = dict(entry, T_world_obj=np.asarray(entry["T_world_obj"]) @ D)
+            al_f, al_m = render_episode(aligned[0], demos.meta, ep, fixed, _render_opts(cfg, task_dir),
+                                        episode_seed(0, i, obj))
+        for c in cfg.cameras:
+            gm = g.extras[f"mask_novel_{c}"]
+            res[c]["ours"].append(frame_fidelity(a.frames[c], g.frames[c], a.extras[f"mask_novel_{c}"], gm, cfg.dilate_px))
+            if D is not None:
+                res[c]["aligned"].append(frame_fidelity(al_f[c], g.frames[c], al_m[c], gm, cfg.dilate_px))
+            bf, bm, info = baseline_episode(ep.frames[c], entry["mask_object"][c], T_oc[c], crops)
+            res[c]["baseline"].append(frame_fidelity(bf, g.frames[c], bm, gm, cfg.dilate_px))
+            res[c]["baseline_skipped"] += len(info["skipped"])
+            res[c]["unchanged"].append(frame_fidelity(ep.frames[c], g.frames[c], np.zeros_like(gm), gm, cfg.dilate_px))
+            if k == 0:
+                strips[c] = (ep.frames[c], a.frames[c], g.frames[c], bf)
+    out = {}
+    for c, r in res.items():
+        out[c] = {"ours": _pool(r["ours"]), "aligned": _pool(r["aligned"]) if r["aligned"] else None,
+                  "T_simobj_nerfobj": None if D is None else D.tolist(), "baseline": _pool(r["baseline"]), "unchanged": _pool(r["unchanged"]),
+                  "baseline_frames_skipped": r["baseline_skipped"], "baseline_mask_source": crops.mask_source,
+                  "episodes": len(aug.indices)}
+        o = out[c]["ours"]
+        out[c]["pass"] = bool(o["psnr"] >= PSNR_TARGET_DB and o["iou"] >= IOU_TARGET)
+    return out
+
+
+def _score_erase(cfg, task_dir: Path) -> dict:
+    """Diagnostic: object-free frames vs GT no_object (PSNR, region PSNR), erase mask vs GT original mask (IoU)."""
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.data.episodes import DatasetReader
+
+    gt, cache = DatasetReader(task_dir / "gt" / "no_object"), EraseCache(task_dir / "erase")
+    parts = {c: [] for c in cfg.cameras}
+    for i in cache.indices:
+        g, e = gt.load(i), cache.load(i)
+        for c in cfg.cameras:
+            parts[c].append(frame_fidelity(e["object_free"][c], g.frames[c], e["mask_object"][c],
+                                           g.extras[f"mask_obj_{c}"], cfg.dilate_px))
+    return {c: _pool(p) for c, p in parts.items()}
+
+
+# ---------------------------------------------------------------------------------------------- pictures
+def _pictures(cfg, task: str, obj: str, strips: dict) -> dict:
+    files = {}
+    for c, (orig, aug, gt, base) in strips.items():
+        ts = np.linspace(0, len(orig) - 1, cfg.strip_frames).round().astype(int)
+        grid = report.frame_strip([[x[t] for t in ts] for x in (orig, aug, gt, base)], scale=2)
+        png = report.save_png(cfg.out / "pictures" / f"{task}_{obj}_{c}_strip.png", grid)
+        step = max(1, len(orig) // 60)
+        gif = report.save_gif(cfg.out / "pictures" / f"{task}_{obj}_{c}.gif",
+                              [np.concatenate([orig[t], np.full_like(orig[t][:, :2], 255), aug[t]], 1)
+                               for t in range(0, len(orig), step)], fps=10 / step)
+        files[c] = {"strip": str(png.relative_to(cfg.out)), "gif": str(gif.relative_to(cfg.out))}
+    return files
+
+
+# ---------------------------------------------------------------------------------------------- the run
+def _steps(model_dir: Path):
+    return json.loads((Path(model_dir) / "config.json").read_text()).get("provenance", {}).get("train", {}).get("steps")
+
+
+def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
+    from nerfaug.augment.baseline2d import capture_crops
+    from nerfaug.data.capture import read_capture
+    from nerfaug.data.episodes import DatasetReader
+    from nerfaug.nerf.model import ObjectModel
+    from nerfaug.sim.tasks import get_task
+
+    task, d = get_task(task_name), cfg.out / task_name
+    static, novel = task.swap_role == "static", cfg.novel_for(task_name)
+    with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
+        lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras)
+    models = {o: _object_model(cfg, clock, o) for o in [task.original, *novel]}
+    erase_t = _erase(cfg, clock, d, models[task.original][1], static, task_name)
+    with clock.stage(f"{task_name}: ground truth", False):
+        _groundtruth(cfg, d, novel)
+    lengths = [DatasetReader(d / "demos").length(i) for i in DatasetReader(d / "demos").indices]
+    rows, pictures = {}, {}
+    for o in novel:
+        cap, mdl = models[o]
+        aug = _augment(cfg, d, mdl, static)
+        rate = _render_rate(cfg, d, mdl, DatasetReader(aug["out"]).indices[0]) if _n_episodes(aug["out"]) else float("nan")
+        if o not in crops_cache:
+            crops_cache[o] = capture_crops(read_capture(cap), ObjectModel.load(mdl, device=cfg.device))
+        strips = {}
+        scores = _score_object(cfg, d, Path(aug["out"]), o, crops_cache[o], strips,
+                               (ObjectModel.load(mdl, device=cfg.device), cap) if cfg.aligned_diagnostic else None)
+        pictures[o] = _pictures(cfg, task_name, o, strips)
+        frames_30 = float(np.mean(lengths)) * cfg.throughput_demos * len(cfg.cameras)
+        stage_rate = aug["frames"] * len(cfg.cameras) / aug["seconds"] if aug["seconds"] else float("nan")
+        rows[o] = {"scores": scores, "augment": aug, "render_fps_median3": rate, "augment_stage_fps": stage_rate,
+                   "frames_for_throughput_demos": frames_30, "extrapolated_s": frames_30 / stage_rate,
+                   "nerf_s": clock.rows.get(f"NeRF {o}", {}).get("seconds"), "nerf_steps": _steps(mdl)}
+    return {"task": task_name, "original": task.original, "static": static, "episodes": len(lengths),
+            "mean_episode_frames": float(np.mean(lengths)), "erase_timings_s": erase_t,
+            "erase_s": clock.rows[f"{task_name}: erase"]["seconds"],
+            "original_nerf_s": clock.rows.get(f"NeRF {task.original}", {}).get("seconds"),
+            "erase_fidelity": _score_erase(cfg, d), "objects": rows, "pictures": pictures}
+
+
+def run(cfg: Annotated[AugmentBenchConfig, tyro.conf.OmitArgPrefixes]) -> dict:
+    """Run the benchmark, print tables, save augment_bench.json + augment_bench.md + pictures; returns the results."""
+    import torch
+
+    torch.set_num_threads(cfg.threads or max(1, os.cpu_count() or 1))
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    clock, crops, tasks = lab.StageClock(cfg.out / "timings.json"), {}, []
+    for t in cfg.tasks:
+        try:
+            tasks.append(_run_task(cfg, clock, t, crops))
+        except Exception as e:  # a stage in flux must not hide the other tasks' figures: report it, go on
+            import traceback
+
+            tasks.append({"task": t, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
+    res = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(cfg).items()},
+           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch "
+                      f"{torch.__version__}, threads {torch.get_num_threads()}, device {cfg.device}",
+           "command": _command(cfg), "paper": PAPER, "targets": {"psnr_db": PSNR_TARGET_DB, "iou": IOU_TARGET},
+           "timings": clock.rows, "tasks": tasks, "created": time.strftime("%Y-%m-%d %H:%M:%S")}
+    res["summary"] = _summary(res)
+    report.save_json(cfg.out / "augment_bench.json", res)
+    report.write_atomic(cfg.out / "augment_bench.md", _markdown(res))
+    _print(res)
+    return res
+
+
+def _command(cfg) -> str:
+    parts = [f"nerfaug bench augment --out {cfg.out} --tasks {' '.join(cfg.tasks)} --episodes {cfg.episodes}",
+             f"--nerf-seconds {cfg.nerf_seconds:g} --views {cfg.views} --cameras {' '.join(cfg.cameras)}"]
+    parts += [f"--objects {' '.join(cfg.objects)}"] * bool(cfg.objects) + ["--pose-noise"] * cfg.pose_noise
+    parts += ["--fast-erase"] * (cfg.fast_erase and not cfg.quick) + ["--quick"] * cfg.quick + [f"--device {cfg.device}"] * (cfg.device != "cpu")
+    return " ".join(parts)
+
+
+# ---------------------------------------------------------------------------------------------- tables
+def _f(x, nd: int = 2):
+    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else round(float(x), nd)
+
+
+def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
+    fid, ers, t3, t2, thr = [], [], [], [], []
+    for t in res["tasks"]:
+        if "error" in t:
+            continue
+        et = t["erase_timings_s"]
+        masks_s = et.get("masks_s", 0) + et.get("occluders_s", 0) if et else None
+        bg_s = et.get("background_s", 0) + et.get("fill_s", 0) if et else None
+        for c, e in t["erase_fidelity"].items():
+            ers.append([t["task"], c, _f(e["psnr"]), _f(e["region_psnr"]), _f(e["iou"], 3)])
+        nerf = [v["nerf_s"] for v in t["objects"].values() if v["nerf_s"] is not None] + \
+               [t["original_nerf_s"]] * (t["original_nerf_s"] is not None)
+        rend = [v["augment"]["seconds"] for v in t["objects"].values()]
+        ext = [v["extrapolated_s"] for v in t["objects"].values()]
+        t3.append([t["task"], f"{t['episodes']} ({t['episodes'] * t['mean_episode_frames']:.0f} fr)", _f(masks_s, 1),
+                   _f(bg_s, 1), _f(t["erase_s"], 1), _f(float(np.mean(nerf)) if nerf else None, 1),
+                   _f(float(np.mean(rend)) if rend else None, 1), _f(float(np.mean(ext)) if ext else None, 1),
+                   f"erase {PAPER_ERASE}; NeRF {PAPER_NERF}"])
+        for o, v in t["objects"].items():
+            for c, s in v["scores"].items():
+                a, b, u, al = s["ours"], s["baseline"], s["unchanged"], s.get("aligned") or {}
+                fid.append([t["task"], o, c, s["episodes"], a["frames"], _f(a["psnr"]), _f(a["ssim"], 3),
+                            _f(a["region_psnr"]), _f(a["iou"], 3), _f(al.get("psnr")), _f(al.get("region_psnr")),
+                            _f(al.get("iou"), 3), _f(b["psnr"]), _f(b["ssim"], 3),
+                            _f(b["region_psnr"]), _f(b["iou"], 3), _f(u["psnr"]), _f(u["region_psnr"]),
+                            "pass" if s["pass"] else "FAIL"])
+            total = (v["nerf_s"] or 0) + v["extrapolated_s"]
+            t2.append([t["task"], o, f"{_f(v['nerf_s'], 1)} ({v.get('nerf_steps', '?')} steps)", _f(v["extrapolated_s"], 1),
+                       _f(total, 1),
+                       _f(t["erase_s"], 1), PAPER_NERF])
+            thr.append([t["task"], o, _f(v["augment_stage_fps"], 1), _f(v["render_fps_median3"], 1),
+                        int(v["frames_for_throughput_demos"]), _f(v["extrapolated_s"], 1),
+                        "pass" if v["extrapolated_s"] <= 60 else "FAIL"])
+    n = res["config"]["throughput_demos"]
+    return {
+        "Fidelity vs lab ground truth (ours | 2D baseline | unchanged demo)": (
+            ["task", "novel", "cam", "eps", "frames", "PSNR", "SSIM", "region PSNR", "IoU", "aligned PSNR",
+             "aligned region", "aligned IoU", "2D PSNR", "2D SSIM",
+             "2D region", "2D IoU", "demo PSNR", "demo region", f"PSNR>={PSNR_TARGET_DB:g}, IoU>={IOU_TARGET:g}"], fid),
+        "Erase (diagnostic): object-free frames vs GT no_object; erase mask vs GT original mask": (
+            ["task", "cam", "PSNR", "region PSNR", "mask IoU"], ers),
+        "Time per stage, the layout of the paper's Table 3 (seconds, this machine)": (
+            ["task", "demos", "segmentation/masks", "inpainting/background", "erase total", "NeRF per object",
+             "render+composite per object (these demos)", f"render+composite {n} demos (extrap.)",
+             "paper (issue's summary)"], t3),
+        "Time per novel object, the layout of the paper's Table 2 (seconds, this machine)": (
+            ["task", "novel", "NeRF training", f"render+composite {n} demos (extrap.)", "total per novel object",
+             "+ erase per task (shared)", "paper NeRF (issue's summary)"], t2),
+        f"Render + composite throughput, 128x128, {n} demos per task (target <= 60 s per object)": (
+            ["task", "novel", "augment stage fr/s (with I/O)", "render+composite fr/s (median of 3)",
+             f"frames in {n} demos", "extrapolated s", "<= 60 s"], thr),
+    }
+
+
+def _summary(res: dict) -> dict:
+    ok = [t for t in res["tasks"] if "error" not in t]
+    scores = [s for t in ok for v in t["objects"].values() for s in v["scores"].values()]
+    return {"all_pass": bool(scores) and all(s["pass"] for s in scores) and len(ok) == len(res["tasks"]),
+            "min_psnr": min((s["ours"]["psnr"] for s in scores), default=float("nan")),
+            "min_iou": min((s["ours"]["iou"] for s in scores), default=float("nan")),
+            "failed_tasks": {t["task"]: t["error"] for t in res["tasks"] if "error" in t}}
+
+
+NOTES = """Notes. PSNR and SSIM are means over frames of whole-frame figures (SSIM: 11x11 gaussian window, sigma 1.5,
+valid windows); region PSNR pools the squared error of every pixel in (GT novel mask | our mask) grown by
+{d} px over all frames; IoU is the mean over frames where either mask is non-empty of (our M > 0.5) vs the GT
+mask (`iou_pooled` in the JSON sums pixels instead). The 2D baseline pastes the nearest capture view's cut-out
+(mask: {src}) into the box of the erase cache's original-object mask, over the original frame (no
+inpainting). "aligned" (a diagnostic that uses the lab's gt_object.json) re-renders ours with the model's
+canonical frame mapped onto the simulator's object frame, which the ground truth uses. "demo" = the unchanged original demo against the same ground truth. Fidelity runs without the
+per-step pose noise unless --pose-noise. Timings are single wall-clock runs on a machine shared with other
+jobs (the render rate is the median of 3 runs over 16 frames spread across one episode), so they are noisy; the {n}-demo figures are extrapolated from the
+measured per-frame rate of the augment stage (with file I/O), not measured on {n} demos. Paper figures:
+{paper}; nothing else from the paper is quoted."""
+
+
+def _markdown(res: dict) -> str:
+    src = next((s["baseline_mask_source"] for t in res["tasks"] if "error" not in t for v in t["objects"].values()
+                for s in v["scores"].values()), "-")
+    parts = ["# nerfaug augment benchmark", f"Machine: {res['machine']}. Created {res['created']}.",
+             f"Reproduce: `{res['command']}`"]
+    for title, (h, rows) in _tables(res).items():
+        parts += [f"## {title}", report.markdown_table(h, rows)]
+    parts.append(NOTES.format(d=res["config"]["dilate_px"], src=src, n=res["config"]["throughput_demos"],
+                              paper=res["paper"]).replace("\n", " "))
+    for t in res["tasks"]:
+        if "error" in t:
+            parts.append(f"**{t['task']} failed**: `{t['error']}`")
+        else:
+            for o, pics in t["pictures"].items():
+                for c, p in pics.items():
+                    parts.append(f"### {t['task']} / {o} ({c}): rows original | augmented | ground truth | 2D "
+                                 f"baseline\n\n![strip]({p['strip']}) ![episode]({p['gif']})")
+    parts.append(f"Summary: {res['summary']}")
+    return "\n\n".join(parts) + "\n"
+
+
+def _print(res: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console(width=max(Console().width, 220))
+    for title, (h, rows) in _tables(res).items():
+        tab = Table(title=title)
+        for c in h:
+            tab.add_column(c)
+        for r in rows:
+            tab.add_row(*[str(v) for v in r])
+        con.print(tab)
+    for t in res["tasks"]:
+        if "error" in t:
+            con.print(f"[red]{t['task']} failed:[/] {t['error']}\n{t['traceback']}")
+    con.print(f"summary: {res['summary']}\nwrote {Path(res['config']['out']) / 'augment_bench.md'}")
