@@ -130,8 +130,19 @@ def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
     from nerfaug.augment.config import AugmentConfig
     from nerfaug.augment.pipeline import run_augment
 
+    import shutil
+
+    from nerfaug.augment import model_info
+    from nerfaug.augment.erase_cache import EraseCache
+
     noise = {} if cfg.pose_noise else {"noise_t_m": 0.0, "noise_r_deg": 0.0}
     out = task_dir / ("augmented_noise" if cfg.pose_noise else "augmented")
+    old = out / Path(model).name / "meta.json"  # the model is named by its directory (see _object_model)
+    if old.is_file():  # this bench's own derived data: rebuild it when the erase cache or the model changed
+        prov = json.loads(old.read_text()).get("extra", {}).get("provenance", {})
+        if (prov.get("erase_cache_key"), prov.get("object_model_hash")) != \
+                (EraseCache(task_dir / "erase").key, model_info.content_hash(model)):
+            shutil.rmtree(old.parent)
     r = run_augment(AugmentConfig(dataset=task_dir / "demos", objects=[model], erase_cache=task_dir / "erase", out=out,
                                   never_grasped=never_grasped, device=cfg.device, **noise))[0]
     stats = Path(r["out"]) / "bench_timing.json"
@@ -142,17 +153,20 @@ def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
 
 
 def _erase(cfg, clock, d: Path, original: Path, static: bool, task_name: str) -> dict:
-    """Run (or resume) the erase stage; keep the timings of the run that computed the cache with this key."""
-    meta_path, saved_path, name = d / "erase" / "erase.json", d / "erase_timings.json", f"{task_name}: erase"
+    """Run (or resume) the erase stage with lab.erase's settings (run_erase itself, for its summary). The
+    per-stage seconds are the erase cache's own: what each stage took when it was computed, kept for reused stages."""
+    from nerfaug.augment.erase import run_erase
+    from nerfaug.augment.erase_config import EraseConfig
+
+    kw = dict(bg_iters=150, bg_frame_stride=4) if cfg.fast_erase else {}
     t0 = time.perf_counter()
-    lab.erase(d / "demos", original, d / "erase", static, cfg.fast_erase, cfg.device)
-    seconds, meta = time.perf_counter() - t0, json.loads(meta_path.read_text())
-    saved = json.loads(saved_path.read_text()) if saved_path.is_file() else {}
-    if saved.get("key") != meta["key"]:  # computed now (a resumed partial cache: its last run's share only)
-        saved = {**meta.get("timings_s", {}), "key": meta["key"], "seconds": round(seconds, 2)}
-        report.save_json(saved_path, saved)
-    clock.rows[name] = {"seconds": saved["seconds"], "cached": saved.get("seconds") != round(seconds, 2)}
-    return saved
+    r = run_erase(EraseConfig(dataset=d / "demos", out=d / "erase", original=original, never_grasped=static,
+                              device=cfg.device, **kw))
+    t = {k: float(r[k]) for k in ("masks_s", "occluders_s", "background_s", "fill_s")}
+    t.update(seconds=round(sum(t.values()), 2), wall_this_run_s=round(time.perf_counter() - t0, 2),
+             resumed=bool(r["resumed"]), frames_erased_now=int(r["frames_erased_now"]), key=r["key"])
+    clock.rows[f"{task_name}: erase"] = {"seconds": t["seconds"], "cached": not r["frames_erased_now"]}
+    return t
 
 
 def _groundtruth(cfg, task_dir: Path, novel: list[str]) -> Path:
