@@ -219,3 +219,18 @@ def test_roi_validation(lo, hi, match):
 def test_roi_dict_round_trip(lo, size, z):
     roi = ROI(lo, lo + size, z)
     assert ROI.from_dict(json.loads(json.dumps(roi.to_dict()))) == roi
+
+
+def test_roi_object_frame_round_trip_and_checks():
+    from nerfaug.geometry.se3 import make_T, rotvec_to_R, rot_z
+
+    T = make_T(rot_z(0.7), [0.1, -0.2, 0.05])
+    roi = ROI(np.array([-0.03, -0.02, -0.01]), np.array([0.03, 0.02, 0.1]), 0.05, T)
+    back = ROI.from_dict(json.loads(json.dumps(roi.to_dict())))
+    assert back == roi and np.allclose(back.T_world_obj, T)
+    with pytest.raises(CaptureError, match=r"ROI: field 'T_world_obj'.*z up"):
+        ROI(roi.box_min, roi.box_max, 0.05, make_T(rotvec_to_R(np.array([0.1, 0, 0])), [0.1, -0.2, 0.05]))
+    with pytest.raises(CaptureError, match=r"ROI: field 'T_world_obj'.*support plane z = 0.0500"):
+        ROI(roi.box_min, roi.box_max, 0.05, make_T(rot_z(0.7), [0.1, -0.2, 0.09]))
+    with pytest.raises(CaptureError, match=r"T_world_obj"):
+        ROI(roi.box_min, roi.box_max, 0.05, np.eye(3))

@@ -120,3 +120,24 @@ def test_training_rays_unproject_to_their_pixels(capture):
         pix = sel - sel[0]
         np.testing.assert_allclose(uv, np.stack([pix % 40 + 0.5, pix // 40 + 0.5], -1), atol=1e-4)
         assert set(rays.box.tolist()) <= set(range(rays.frame.numel()))
+
+
+def test_roi_object_frame_becomes_the_canonical_frame(capture):
+    """An oriented ROI (yawed 0.6 rad, origin 1 cm off the sphere's base) is the model's frame exactly, and the
+    object renders right through it."""
+    import dataclasses
+
+    from nerfaug.data.capture import ROI
+    from nerfaug.geometry.se3 import make_T, rot_z
+
+    T_world_obj = make_T(rot_z(0.6), [S.CENTRE[0] + 0.01, S.CENTRE[1], 0.0])
+    c = (inv_T(T_world_obj) @ np.r_[S.CENTRE, 1])[:3]
+    roi = ROI(c - [0.06, 0.06, 0.06], c + [0.06, 0.06, 0.05], 0.0, T_world_obj)
+    model = train_object(dataclasses.replace(capture, roi=roi, extra_meta={"object": "sphere"}), tiny_config(steps=120))
+    np.testing.assert_array_equal(model.T_world_obj_capture, T_world_obj)
+    assert model.provenance["object_name"] == "sphere"  # the capture's label names the model (augment uses it)
+    frames = model.provenance["capture"]["holdout_frames"]
+    res = evaluate_views(model, capture, frames, _gt(capture, frames))
+    assert res["psnr_rgba"] > 23.0 and res["iou"] > 0.8, res
+    lo, hi = model.bbox  # the sphere's footprint sits 1 cm off the origin along the frame's rotated -x
+    np.testing.assert_allclose(0.5 * (lo + hi)[:2], c[:2], atol=0.006)

@@ -19,7 +19,9 @@ def test_capture_round_trip(tmp_path):
     gt = json.loads((out / "gt_object.json").read_text())
     T_wo = np.array(gt["T_world_obj"])
     centre = T_wo[:3, 3] + [0, 0, 0.045]
-    assert (cap.roi.box_min < centre).all() and (centre < cap.roi.box_max).all()
+    np.testing.assert_allclose(cap.roi.T_world_obj, T_wo)  # the oriented box is in the object's own frame
+    centre_obj = (inv_T(T_wo) @ np.r_[centre, 1])[:3]
+    assert (cap.roi.box_min < centre_obj).all() and (centre_obj < cap.roi.box_max).all()
     import cv2
 
     dists = np.linalg.norm(cap.T_world_cam[:, :3, 3] - centre, axis=1)

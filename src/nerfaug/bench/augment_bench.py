@@ -49,7 +49,10 @@ class AugmentBenchConfig:
     throughput_demos: int = 30
     """Demos per task the render + composite time is extrapolated to (the target: <= 60 s per object)."""
     nerf_seconds: float = 45.0
-    """Training budget of each object NeRF (seconds)."""
+    """Training budget of each object NeRF (seconds; ignored when --nerf-steps is given)."""
+    nerf_steps: int = 0
+    """Train each object NeRF for exactly this many steps instead (0: bounded by --nerf-seconds). Steps make the
+    fidelity figures independent of the machine's load; the time tables then show what those steps took."""
     views: int = 100
     """Capture views per object."""
     cameras: tuple[str, ...] = ("wrist",)
@@ -67,9 +70,6 @@ class AugmentBenchConfig:
     """Torch CPU threads (0: all cores)."""
     seed: int = 0
     """First recording seed."""
-    aligned_diagnostic: bool = True
-    """Also score ours re-rendered with the model's canonical frame mapped onto the lab's object frame (from the
-    capture's gt_object.json): how much of the error is the frame convention, not the NeRF."""
     fast_erase: bool = False
     """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
     quick: bool = False
@@ -86,9 +86,10 @@ class AugmentBenchConfig:
                 get_task(o.split(":", 1)[0])
         if not self.tasks:
             raise ValueError("bench augment: give at least one --tasks")
-        if self.episodes < 1 or self.throughput_demos < 1 or self.views < 8 or self.nerf_seconds <= 0:
+        if self.episodes < 1 or self.throughput_demos < 1 or self.views < 8 or self.nerf_seconds <= 0 \
+                or self.nerf_steps < 0:
             raise ValueError("bench augment: need --episodes >= 1, --throughput-demos >= 1, --views >= 8, "
-                             "--nerf-seconds > 0")
+                             "--nerf-seconds > 0, --nerf-steps >= 0")
         if not set(self.cameras) <= {"wrist", "static"} or not self.cameras:
             raise ValueError(f"bench augment: --cameras must be a non-empty subset of (wrist, static), got {self.cameras}")
         if self.dilate_px < 0 or self.strip_frames < 1:
@@ -115,13 +116,11 @@ def _n_episodes(path: Path) -> int:
 
 
 def _object_model(cfg, clock, obj: str) -> tuple[Path, Path]:
-    # The model directory is named after the object: augment/erase name a model by its provenance's object name,
-    # else by its directory, and train_object does not record the capture's object name (yet).
     cap, mdl = cfg.out / "objects" / "captures" / obj, cfg.out / "objects" / "models" / obj
     with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
         lab.capture_object(obj, cap, cfg.views, 128)
     with clock.stage(f"NeRF {obj}", (mdl / "config.json").is_file()):
-        lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device)
+        lab.train_model(cap, mdl, 0.0 if cfg.nerf_steps else cfg.nerf_seconds, cfg.device, cfg.nerf_steps or 2000)
     return cap, mdl
 
 
@@ -189,17 +188,6 @@ def _render_opts(cfg, task_dir: Path):
     return opts if cfg.pose_noise else dataclasses.replace(opts, noise_t_m=0.0, noise_r_rad=0.0)
 
 
-def T_simobj_nerfobj(capture_dir: Path, model) -> np.ndarray | None:
-    """Diagnostic only (lab ground truth): the model's canonical frame in the simulator's object frame, from the
-    capture's gt_object.json. Identity when the two conventions agree; None without the file."""
-    from nerfaug.geometry.se3 import inv_T
-
-    p = Path(capture_dir) / "gt_object.json"
-    if not p.is_file():
-        return None
-    return inv_T(np.asarray(json.loads(p.read_text())["T_world_obj"], dtype=np.float64)) @ model.T_world_obj_capture
-
-
 def _render_rate(cfg, task_dir: Path, model_path: Path, index: int, frames: int = 16, repeats: int = 3) -> float:
     """Frames/s of render + composite alone (no file I/O): `render_episode` on `frames` time steps spread evenly
     over one episode (so near and far, held and resting views all count), median of `repeats` runs."""
@@ -245,32 +233,22 @@ def _pool(parts: list[dict]) -> dict:
             "frames": int(f.sum()), "min_frame_psnr": float(min(min(p["per_frame_psnr"]) for p in parts))}
 
 
-def _score_object(cfg, task_dir: Path, aug_dir: Path, obj: str, crops, strips: dict, aligned=None) -> dict:
-    """Ours, the 2D baseline and the unchanged demo vs ground truth, per camera, pooled over episodes.
-    aligned: (model, capture dir) to also score ours re-rendered with the model's frame mapped onto the lab's
-    object frame (a diagnostic of the canonical-frame convention; it uses the lab's ground truth)."""
+def _score_object(cfg, task_dir: Path, aug_dir: Path, obj: str, crops, strips: dict) -> dict:
+    """Ours, the 2D baseline and the unchanged demo vs ground truth, per camera, pooled over episodes."""
     from nerfaug.augment.baseline2d import baseline_episode
     from nerfaug.augment.erase_cache import EraseCache
-    from nerfaug.augment.render import episode_seed, render_episode
     from nerfaug.augment.trajectory import T_obj_cam_per_camera
     from nerfaug.data.episodes import DatasetReader
 
     demos, aug = DatasetReader(task_dir / "demos"), DatasetReader(aug_dir)
     gt, cache = DatasetReader(task_dir / "gt" / f"novel_{obj}"), EraseCache(task_dir / "erase")
-    D = T_simobj_nerfobj(aligned[1], aligned[0]) if aligned else None
-    res = {c: {"ours": [], "aligned": [], "baseline": [], "unchanged": [], "baseline_skipped": 0} for c in cfg.cameras}
+    res = {c: {"ours": [], "baseline": [], "unchanged": [], "baseline_skipped": 0} for c in cfg.cameras}
     for k, i in enumerate(aug.indices):
         ep, a, g, entry = demos.load(i), aug.load(i), gt.load(i), cache.load(i)
         T_oc = T_obj_cam_per_camera(demos.meta, ep, entry["T_world_obj"])
-        if D is not None:
-            fixed = dict(entry, T_world_obj=np.asarray(entry["T_world_obj"]) @ D)
-            al_f, al_m = render_episode(aligned[0], demos.meta, ep, fixed, _render_opts(cfg, task_dir),
-                                        episode_seed(0, i, obj))
         for c in cfg.cameras:
             gm = g.extras[f"mask_novel_{c}"]
             res[c]["ours"].append(frame_fidelity(a.frames[c], g.frames[c], a.extras[f"mask_novel_{c}"], gm, cfg.dilate_px))
-            if D is not None:
-                res[c]["aligned"].append(frame_fidelity(al_f[c], g.frames[c], al_m[c], gm, cfg.dilate_px))
             bf, bm, info = baseline_episode(ep.frames[c], entry["mask_object"][c], T_oc[c], crops)
             res[c]["baseline"].append(frame_fidelity(bf, g.frames[c], bm, gm, cfg.dilate_px))
             res[c]["baseline_skipped"] += len(info["skipped"])
@@ -279,8 +257,7 @@ def _score_object(cfg, task_dir: Path, aug_dir: Path, obj: str, crops, strips: d
                 strips[c] = (ep.frames[c], a.frames[c], g.frames[c], bf)
     out = {}
     for c, r in res.items():
-        out[c] = {"ours": _pool(r["ours"]), "aligned": _pool(r["aligned"]) if r["aligned"] else None,
-                  "T_simobj_nerfobj": None if D is None else D.tolist(), "baseline": _pool(r["baseline"]), "unchanged": _pool(r["unchanged"]),
+        out[c] = {"ours": _pool(r["ours"]), "baseline": _pool(r["baseline"]), "unchanged": _pool(r["unchanged"]),
                   "baseline_frames_skipped": r["baseline_skipped"], "baseline_mask_source": crops.mask_source,
                   "episodes": len(aug.indices)}
         o = out[c]["ours"]
@@ -347,8 +324,7 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
         if o not in crops_cache:
             crops_cache[o] = capture_crops(read_capture(cap), ObjectModel.load(mdl, device=cfg.device))
         strips = {}
-        scores = _score_object(cfg, d, Path(aug["out"]), o, crops_cache[o], strips,
-                               (ObjectModel.load(mdl, device=cfg.device), cap) if cfg.aligned_diagnostic else None)
+        scores = _score_object(cfg, d, Path(aug["out"]), o, crops_cache[o], strips)
         pictures[o] = _pictures(cfg, task_name, o, strips)
         frames_30 = float(np.mean(lengths)) * cfg.throughput_demos * len(cfg.cameras)
         stage_rate = aug["frames"] * len(cfg.cameras) / aug["seconds"] if aug["seconds"] else float("nan")
@@ -389,8 +365,9 @@ def run(cfg: Annotated[AugmentBenchConfig, tyro.conf.OmitArgPrefixes]) -> dict:
 
 
 def _command(cfg) -> str:
+    budget = f"--nerf-steps {cfg.nerf_steps}" if cfg.nerf_steps else f"--nerf-seconds {cfg.nerf_seconds:g}"
     parts = [f"nerfaug bench augment --out {cfg.out} --tasks {' '.join(cfg.tasks)} --episodes {cfg.episodes}",
-             f"--nerf-seconds {cfg.nerf_seconds:g} --views {cfg.views} --cameras {' '.join(cfg.cameras)}"]
+             f"{budget} --views {cfg.views} --cameras {' '.join(cfg.cameras)}"]
     parts += [f"--objects {' '.join(cfg.objects)}"] * bool(cfg.objects) + ["--pose-noise"] * cfg.pose_noise
     parts += ["--fast-erase"] * (cfg.fast_erase and not cfg.quick) + ["--quick"] * cfg.quick + [f"--device {cfg.device}"] * (cfg.device != "cpu")
     return " ".join(parts)
@@ -421,10 +398,9 @@ def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
                    f"erase {PAPER_ERASE}; NeRF {PAPER_NERF}"])
         for o, v in t["objects"].items():
             for c, s in v["scores"].items():
-                a, b, u, al = s["ours"], s["baseline"], s["unchanged"], s.get("aligned") or {}
+                a, b, u = s["ours"], s["baseline"], s["unchanged"]
                 fid.append([t["task"], o, c, s["episodes"], a["frames"], _f(a["psnr"]), _f(a["ssim"], 3),
-                            _f(a["region_psnr"]), _f(a["iou"], 3), _f(al.get("psnr")), _f(al.get("region_psnr")),
-                            _f(al.get("iou"), 3), _f(b["psnr"]), _f(b["ssim"], 3),
+                            _f(a["region_psnr"]), _f(a["iou"], 3), _f(b["psnr"]), _f(b["ssim"], 3),
                             _f(b["region_psnr"]), _f(b["iou"], 3), _f(u["psnr"]), _f(u["region_psnr"]),
                             "pass" if s["pass"] else "FAIL"])
             total = (v["nerf_s"] or 0) + v["extrapolated_s"]
@@ -437,8 +413,7 @@ def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     n = res["config"]["throughput_demos"]
     return {
         "Fidelity vs lab ground truth (ours | 2D baseline | unchanged demo)": (
-            ["task", "novel", "cam", "eps", "frames", "PSNR", "SSIM", "region PSNR", "IoU", "aligned PSNR",
-             "aligned region", "aligned IoU", "2D PSNR", "2D SSIM",
+            ["task", "novel", "cam", "eps", "frames", "PSNR", "SSIM", "region PSNR", "IoU", "2D PSNR", "2D SSIM",
              "2D region", "2D IoU", "demo PSNR", "demo region", f"PSNR>={PSNR_TARGET_DB:g}, IoU>={IOU_TARGET:g}"], fid),
         "Erase (diagnostic): object-free frames vs GT no_object; erase mask vs GT original mask": (
             ["task", "cam", "PSNR", "region PSNR", "mask IoU"], ers),
@@ -469,8 +444,7 @@ valid windows); region PSNR pools the squared error of every pixel in (GT novel 
 {d} px over all frames; IoU is the mean over frames where either mask is non-empty of (our M > 0.5) vs the GT
 mask (`iou_pooled` in the JSON sums pixels instead). The 2D baseline pastes the nearest capture view's cut-out
 (mask: {src}) into the box of the erase cache's original-object mask, over the original frame (no
-inpainting). "aligned" (a diagnostic that uses the lab's gt_object.json) re-renders ours with the model's
-canonical frame mapped onto the simulator's object frame, which the ground truth uses. "demo" = the unchanged original demo against the same ground truth. Fidelity runs without the
+inpainting). "demo" = the unchanged original demo against the same ground truth. Fidelity runs without the
 per-step pose noise unless --pose-noise. Timings are single wall-clock runs on a machine shared with other
 jobs (the render rate is the median of 3 runs over 16 frames spread across one episode), so they are noisy; the {n}-demo figures are extrapolated from the
 measured per-frame rate of the augment stage (with file I/O), not measured on {n} demos. Paper figures:

@@ -5,7 +5,8 @@ capture/
   transforms.json     nerfstudio keys (camera_model, fl_x, ..., frames[i].file_path / transform_matrix /
                       mask_path / depth_file_path) + ours, which nerfstudio ignores: "nerfaug_roi",
                       "nerfaug_meta", "depth_unit_scale_factor"
-  roi.json            our region of interest (box in the capture world frame, metres, + support plane z)
+  roi.json            our region of interest (box in the capture world frame, or in the object frame
+                      T_world_obj when given; metres; + support plane z)
   images/frame_00001.png   masks/frame_00001.png (1 channel, 255 = object)   depths/frame_00001.png (uint16 mm)
 ```
 `transform_matrix` is camera-to-world in the OpenGL convention (y up, z back); in memory `T_world_cam` is
@@ -37,11 +38,19 @@ TRANSFORMS_FILE = "transforms.json"
 
 @dataclass(eq=False)
 class ROI:
-    """Axis-aligned box around the object in the capture world frame (metres), and the support plane's z."""
+    """The object's box and the support plane's z, in the capture world frame (metres).
+
+    `T_world_obj` (optional): the object's canonical frame when the user knows it (z up along the support
+    normal, origin on the support plane; e.g. from a marker, a turntable or a simulator). Given, it *is* the
+    learned model's canonical frame (so its yaw and origin match the object's, as placement needs) and the box
+    is expressed in it (an oriented box). Absent, the box is axis-aligned in the world and the model's frame is
+    the world's axes at the centre of the learned footprint.
+    """
 
     box_min: np.ndarray  # [3]
     box_max: np.ndarray  # [3]
     support_z: float
+    T_world_obj: np.ndarray | None = None  # [4, 4]
 
     def __post_init__(self) -> None:
         for key in ("box_min", "box_max"):
@@ -55,10 +64,16 @@ class ROI:
         if isinstance(self.support_z, bool) or not np.isfinite(float(self.support_z)):
             raise bad("ROI", "support_z", repr(self.support_z), "a finite z (metres)", CaptureError)
         self.support_z = float(self.support_z)
+        if self.T_world_obj is not None:
+            self.T_world_obj = _check_object_frame(self.T_world_obj, self.support_z)
 
     def to_dict(self) -> dict:
-        return {"box_min": self.box_min.tolist(), "box_max": self.box_max.tolist(), "support_z": self.support_z,
-                "frame": "capture world (the frame of T_world_cam), metres"}
+        d = {"box_min": self.box_min.tolist(), "box_max": self.box_max.tolist(), "support_z": self.support_z,
+             "frame": "capture world (the frame of T_world_cam), metres"}
+        if self.T_world_obj is not None:
+            d["T_world_obj"] = self.T_world_obj.tolist()
+            d["frame"] = "box in the object frame T_world_obj; support_z in the capture world; metres"
+        return d
 
     @staticmethod
     def from_dict(d: dict, where: str = "ROI") -> "ROI":
@@ -68,8 +83,9 @@ class ROI:
             if key not in d:
                 raise bad(where, key, "nothing (missing key)", f"a value for '{key}'", CaptureError)
         try:
+            T = d.get("T_world_obj")
             return ROI(np.asarray(d["box_min"], dtype=np.float64), np.asarray(d["box_max"], dtype=np.float64),
-                       float(d["support_z"]))
+                       float(d["support_z"]), None if T is None else np.asarray(T, dtype=np.float64))
         except (TypeError, ValueError) as e:
             raise CaptureError(f"{where}: {e}") from None
 
@@ -77,6 +93,18 @@ class ROI:
         return isinstance(other, ROI) and self.to_dict() == other.to_dict()
 
     __hash__ = None  # type: ignore[assignment]
+
+
+def _check_object_frame(T, support_z: float) -> np.ndarray:
+    """A rigid 4x4 with z along the world's z and its origin on the support plane (1 mm / ~0.1 deg tolerance)."""
+    T = check_rigid(T, "ROI", "T_world_obj", False, CaptureError)
+    if 1.0 - T[2, 2] > 2e-6:  # 1 - cos(tilt): 2e-6 is 0.11 deg
+        raise bad("ROI", "T_world_obj", f"a z axis of {np.round(T[:3, 2], 4).tolist()}",
+                  "z up along the support normal [0, 0, 1] (a rotation about z only)", CaptureError)
+    if abs(T[2, 3] - support_z) > 1e-3:
+        raise bad("ROI", "T_world_obj", f"origin z = {T[2, 3]:.4f}", f"the support plane z = {support_z:.4f}",
+                  CaptureError)
+    return T
 
 
 @dataclass(eq=False)

@@ -43,7 +43,7 @@ class TrainArgs:
     """Continue from out/train_state when it matches this capture and these settings."""
 
 
-def train(args: TrainArgs) -> Path:
+def train(args: Annotated[TrainArgs, tyro.conf.OmitArgPrefixes]) -> Path:
     from nerfaug.data.capture import ROI, read_capture
     from nerfaug.nerf.train import ObjectTrainConfig, train_object
 
@@ -108,7 +108,7 @@ class RenderArgs:
     """Torch device."""
 
 
-def render(args: RenderArgs) -> Path:
+def render(args: Annotated[RenderArgs, tyro.conf.OmitArgPrefixes]) -> Path:
     import imageio.v2 as imageio
 
     from nerfaug.nerf.model import ObjectModel
@@ -144,7 +144,7 @@ class EvalArgs:
     """Torch device."""
 
 
-def evaluate(args: EvalArgs) -> dict:
+def evaluate(args: Annotated[EvalArgs, tyro.conf.OmitArgPrefixes]) -> dict:
     from nerfaug.data.capture import read_capture
     from nerfaug.nerf.evaluate import evaluate_views, holdout_frames, load_gt_rgba
     from nerfaug.nerf.model import ObjectModel

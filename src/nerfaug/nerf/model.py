@@ -1,8 +1,9 @@
 """`ObjectModel`: the trained object in its canonical frame, its renderer, and its versioned checkpoint.
 
-Canonical object frame: origin at the centre of the object's base on the support plane (the centre of the
-occupied footprint's bounding box, at the support height), z up along the support plane's normal, x and y
-parallel to the capture world's x and y. `T_world_obj_capture` places it in the capture's world.
+Canonical object frame: the capture ROI's `T_world_obj` when it gives one (the user's object frame); otherwise
+origin at the centre of the object's base on the support plane (the centre of the occupied footprint's bounding
+box, at the support height), z up along the support plane's normal, x and y parallel to the capture world's x
+and y. `T_world_obj_capture` places it in the capture's world.
 Checkpoint = a directory with `model.safetensors` (tensors only, no pickle) and `config.json`.
 """
 
@@ -26,8 +27,8 @@ from nerfaug.nerf.render import ray_aabb, unpremultiply
 SCHEMA = "nerfaug.object_nerf"
 RENDER_STEP_MULT = 2.0  # render step / training step: measured -0.1 dB PSNR for 2.5x fewer field evaluations
 SCHEMA_VERSION = 1
-CANONICAL_FRAME = ("origin at the centre of the object's base on the support plane; z up (support-plane normal); "
-                   "x, y parallel to the capture world's x, y")
+CANONICAL_FRAME = ("the capture ROI's T_world_obj when given; else origin at the centre of the object's base on "
+                   "the support plane, z up (support-plane normal), x, y parallel to the capture world's x, y")
 
 
 class ObjectModel(nn.Module):

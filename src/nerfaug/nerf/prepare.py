@@ -46,7 +46,7 @@ def check_capture(capture) -> None:
         raise CaptureError("capture: field 'roi': found nothing, expected the object's box and support plane "
                            "(roi.json beside transforms.json, or pass --roi)")
     lo, hi = np.asarray(roi.box_min, float), np.asarray(roi.box_max, float)
-    top = hi[2]
+    top = hi[2] + (roi.T_world_obj[2, 3] if roi.T_world_obj is not None else 0.0)  # world z of the box top
     if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(np.r_[lo, hi, roi.support_z])):
         raise CaptureError(f"capture: field 'roi': found box_min={lo.tolist()}, box_max={hi.tolist()}, expected two "
                            "finite 3-vectors")
@@ -96,14 +96,17 @@ class TrainRays:
 
 
 def training_frame(roi) -> np.ndarray:
-    """T_world_obj for training: origin at the ROI's centre on the support plane, world axes."""
+    """T_world_obj for training: the ROI's object frame when given, else the world's axes at the box's centre
+    on the support plane."""
+    if roi.T_world_obj is not None:
+        return np.array(roi.T_world_obj, dtype=np.float64)
     lo, hi = np.asarray(roi.box_min, float), np.asarray(roi.box_max, float)
     return make_T(np.eye(3), [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, float(roi.support_z)])
 
 
 def field_box(roi, T_world_obj: np.ndarray, support_margin: float) -> tuple[torch.Tensor, torch.Tensor]:
     """The ROI above the support plane (+ margin), in the object frame."""
-    off = T_world_obj[:3, 3]
+    off = np.zeros(3) if roi.T_world_obj is not None else T_world_obj[:3, 3]  # an oriented box is already there
     lo = np.asarray(roi.box_min, float) - off
     hi = np.asarray(roi.box_max, float) - off
     lo[2] = max(lo[2], support_margin)

@@ -135,6 +135,7 @@ class _Trainer:
         self.cfg, dev = cfg, torch.device(cfg.device)
         self.train_idx, self.test_idx = split_frames(len(capture.images), cfg.holdout_every)
         self.T_world_obj = prepare.training_frame(capture.roi)
+        self.frame_given = capture.roi.T_world_obj is not None  # then the canonical frame is the user's, as is
         T_obj_cam = inv_T(self.T_world_obj) @ np.asarray(capture.T_world_cam, float)
         self.T_obj_cam_all = T_obj_cam
         box_lo, box_hi = prepare.field_box(capture.roi, self.T_world_obj, cfg.support_margin)
@@ -240,12 +241,13 @@ class _Trainer:
         return {"loss": float(loss.detach()), "psnr": psnr, "rays": len(idx), "points": n_eval}
 
     def finish(self, provenance: dict) -> ObjectModel:
-        """Final occupancy, the canonical frame (centre of the occupied footprint on the support plane)."""
+        """Final occupancy, the canonical frame (the ROI's object frame, else the centre of the occupied
+        footprint on the support plane)."""
         sigma = lambda x: self.field(x)[0]  # noqa: E731
         gen = torch.Generator().manual_seed(self.cfg.seed + 1)  # the training stream stays untouched (resume)
         bb = self.occ.solid_bbox(sigma) or self.occ.occupied_bbox() or (self.field.box_min, self.field.box_max)
         lo, hi = (torch.maximum(bb[0], self.field.box_min).cpu(), torch.minimum(bb[1], self.field.box_max).cpu())
-        cx, cy = [float(v) for v in (0.5 * (lo + hi))[:2]]
+        cx, cy = (0.0, 0.0) if self.frame_given else [float(v) for v in (0.5 * (lo + hi))[:2]]
         field = TriPlaneField(self.field.spec, self.field.box_min.cpu(), self.field.box_max.cpu())
         field.load_state_dict(self.field.state_dict())
         occ = OccupancyGrid(self.occ.box_min.cpu(), self.occ.cell, self.occ.dims)
@@ -281,6 +283,9 @@ def train_object(capture, cfg: ObjectTrainConfig, out_dir: Path | None = None, r
                               "num_frames": int(len(capture.images)), "train_frames": tr.train_idx.tolist(),
                               "holdout_frames": tr.test_idx.tolist(), "used_masks": tr.use_masks},
                   "train_config": cfg.to_dict()}
+    name = (capture.extra_meta or {}).get("object")  # the capture's own label (ours write it), else none
+    if isinstance(name, str) and name:
+        provenance["object_name"] = name
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = [TextColumn("object nerf"), BarColumn(), TextColumn("step {task.completed}/{task.total}"),

@@ -94,13 +94,11 @@ def spiral_poses(centre: np.ndarray, n: int, d_near: float, d_far: float, el_min
 
 
 def object_roi(obj, T_world_obj: np.ndarray, margin: float = 0.01):
-    """The object's axis-aligned box in the world frame (from its canonical bounds) plus the support plane."""
+    """The object's box in its canonical frame (its visual bounds + margin), that frame, and the support plane:
+    the simulator knows the object's pose, as a user with a marker or a turntable does."""
     from nerfaug.data.capture import ROI
 
-    lo, hi = obj.bounds_min, obj.bounds_max
-    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    w = (T_world_obj @ corners.T).T[:, :3]
-    return ROI(w.min(0) - margin, w.max(0) + margin, float(T_world_obj[2, 3]))
+    return ROI(obj.bounds_min - margin, obj.bounds_max + margin, float(T_world_obj[2, 3]), T_world_obj)
 
 
 @functools.lru_cache(maxsize=4)
