@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from nerfaug.augment.erase_cache import (META, EraseCache, EraseCacheError, atomic_write, read_episode,
+from nerfaug.augment.erase_cache import (META, VERSION, EraseCache, EraseCacheError, atomic_write, read_episode,
                                          write_episode, write_json)
 from nerfaug.geometry.pose_chain import GraspEvent
 
@@ -13,6 +13,7 @@ def _entry(T=5, seed=0):
     return {"object_free": {"wrist": rng.integers(0, 255, (T, 8, 8, 3), dtype=np.uint8)},
             "mask_object": {"wrist": rng.integers(0, 255, (T, 8, 8), dtype=np.uint8)},
             "mask_gripper": {"wrist": (rng.random((T, 8, 8)) > 0.8).astype(np.uint8) * 255},
+            "exposure_gain": {"wrist": rng.uniform(0.5, 1.5, T).astype(np.float32)},
             "T_world_obj": np.repeat(np.eye(4)[None], T, 0), "grasp_events": [GraspEvent(1, 4, True)]}
 
 
@@ -25,7 +26,7 @@ class _Reader:
 
 
 def _finish(root, complete=True):
-    write_json(root / META, {"format": "nerfaug-erase-cache", "version": 1, "key": "k" * 64, "complete": complete,
+    write_json(root / META, {"format": "nerfaug-erase-cache", "version": VERSION, "key": "k" * 64, "complete": complete,
                              "key_inputs": {"dataset_hash": "abc"}, "cameras": ["wrist"], "episodes": [0]})
 
 
@@ -34,7 +35,7 @@ def test_episode_round_trip(tmp_path):
     write_episode(tmp_path, 0, e)
     _finish(tmp_path)
     got = EraseCache(tmp_path).load(0)
-    for group in ("object_free", "mask_object", "mask_gripper"):
+    for group in ("object_free", "mask_object", "mask_gripper", "exposure_gain"):
         np.testing.assert_array_equal(got[group]["wrist"], e[group]["wrist"])
     np.testing.assert_array_equal(got["T_world_obj"], e["T_world_obj"])
     assert got["grasp_events"] == [GraspEvent(1, 4, True)]

@@ -100,3 +100,24 @@ def test_bad_inputs_are_clear(lab, tmp_path):
 
     with pytest.raises(ValueError, match="another unit"):
         check_scale(_InMillimetres(np.array([75.0, 76.0, 51.0])), "model_mm")
+
+
+def test_exposure_gain_scales_the_drawn_object(lab):
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.augment.render import RenderOptions, render_episode
+    from nerfaug.nerf.model import ObjectModel
+
+    root, demos, model, cache = lab
+    reader, entry = DatasetReader(demos), EraseCache(cache).load(0)
+    ep, m = reader.load(0), ObjectModel.load(model)
+    assert np.all(entry["exposure_gain"]["wrist"] == 1)  # the prompt path has no model of the original: gain 1
+    opts = RenderOptions(noise_t_m=0.0, noise_r_rad=0.0, shadow=False)
+    full, mask = render_episode(m, reader.meta, ep, entry, opts, 0)
+    dark = dict(entry, exposure_gain={"wrist": np.full(ep.num_steps, 0.5, np.float32)})
+    half, _ = render_episode(m, reader.meta, ep, dark, opts, 0)
+    off, _ = render_episode(m, reader.meta, ep, dark, dataclasses.replace(opts, match_exposure=False), 0)
+    solid = mask["wrist"] == 255
+    assert solid.sum() > 20
+    a, b = full["wrist"][solid].astype(float), half["wrist"][solid].astype(float)
+    np.testing.assert_allclose(b, a * 0.5, atol=1.0)  # eq. 4 with M = 1: the object's colour, halved
+    np.testing.assert_array_equal(off["wrist"], full["wrist"])  # --no-match-exposure ignores the gain

@@ -14,6 +14,7 @@ lab's `gt_masks/` are ground truth for evaluation and are never used here.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 
@@ -165,3 +166,62 @@ def baseline_episode(frames: np.ndarray, mask_object: np.ndarray, T_obj_cam: np.
         views[t] = int(crops.view_index[k])
     return out, masks, {"pasted": int(len(frames) - len(skipped)), "skipped": skipped, "views": views.tolist(),
                         "mask_source": crops.mask_source}
+
+
+def _baseline_meta(reader, cache, model, model_path, capture_dir, mask_source: str):
+    """The source dataset's meta with the novel object's name and a provenance record (like the augment stage's),
+    so resuming into a dataset made from other inputs fails in DatasetWriter instead of mixing them."""
+    import nerfaug
+    from nerfaug.augment import model_info
+
+    prov = {"stage": "baseline2d", "code_version": nerfaug.__version__,
+            "source_dataset": str(Path(reader.root).resolve()), "source_hash": reader.hash(),
+            "object_model": str(Path(model_path).resolve()), "object_model_hash": model_info.content_hash(model_path),
+            "capture": str(Path(capture_dir).resolve()), "erase_cache_key": cache.key, "mask_source": mask_source}
+    extra = {**reader.meta.extra, "provenance": prov, "original_object_name": reader.meta.object_name}
+    return dataclasses.replace(reader.meta, object_name=model_info.model_name(model, model_path), extra=extra)
+
+
+def write_baseline_dataset(demos, erase_cache, capture, model, out, device: str = "cpu") -> dict:
+    """The 2D baseline as an episode dataset, in the augment stage's format (see augment.pipeline).
+
+    demos: dataset directory; erase_cache: its erase cache (the original's masks and T_world_obj); capture: the
+    novel object's capture directory; model: its ObjectModel directory (canonical frame; alpha when the capture
+    has no masks); out: the new dataset's directory. Every episode keeps its actions, proprio, poses and extras;
+    each camera's frames become `baseline_episode`'s and its mask is stored as `mask_novel_<cam>` (the name the
+    augment stage uses). One atomic file per episode (DatasetWriter), so a rerun resumes; the inputs are only
+    read. Returns {out, episodes_written, episodes_already_done, frames_pasted, frames_skipped, seconds}.
+    """
+    import time
+
+    from nerfaug.augment import model_info
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.augment.trajectory import T_obj_cam_per_camera
+    from nerfaug.data.capture import read_capture
+    from nerfaug.data.episodes import DatasetReader, DatasetWriter
+    from nerfaug.nerf.model import ObjectModel
+
+    t0 = time.perf_counter()
+    reader, cache = DatasetReader(demos), EraseCache(erase_cache)
+    cache.check_matches(reader)
+    missing = sorted({c.name for c in reader.meta.cameras} - set(cache.cameras))
+    if missing:
+        raise ValueError(f"write_baseline_dataset: the erase cache {erase_cache} has no masks for cameras {missing}; "
+                         "erase those cameras too (or record the demos without them)")
+    obj = ObjectModel.load(model, device=device)
+    model_info.check_scale(obj, model)
+    crops = capture_crops(read_capture(capture), obj)
+    writer = DatasetWriter(out, _baseline_meta(reader, cache, obj, model, capture, crops.mask_source))
+    todo = [i for i in reader.indices if i not in set(writer.indices)]
+    pasted = skipped = 0
+    for i in todo:
+        ep, entry = reader.load(i), cache.load(i)
+        T_obj_cam = T_obj_cam_per_camera(reader.meta, ep, entry["T_world_obj"])
+        frames, extras = {}, dict(ep.extras)
+        for cam in ep.frames:
+            frames[cam], extras[f"mask_novel_{cam}"], info = baseline_episode(
+                ep.frames[cam], entry["mask_object"][cam], T_obj_cam[cam], crops)
+            pasted, skipped = pasted + info["pasted"], skipped + len(info["skipped"])
+        writer.add(dataclasses.replace(ep, frames=frames, extras=extras), index=i)
+    return {"out": str(out), "episodes_written": len(todo), "episodes_already_done": len(reader.indices) - len(todo),
+            "frames_pasted": pasted, "frames_skipped": skipped, "seconds": time.perf_counter() - t0}

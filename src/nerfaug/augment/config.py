@@ -39,6 +39,9 @@ class AugmentConfig:
     """Darkening at the centre of the contact shadow (0..1)."""
     jitter: float = 0.0
     """Colour jitter of the novel object per episode (0 = off; 0.2 = +-20% brightness/contrast/saturation)."""
+    match_exposure: bool = True
+    """Scale the novel object's brightness per frame by the erase cache's exposure gain: how much brighter or
+    darker the original object looked than its model renders it (the gripper's shadow, the camera's exposure)."""
     align_grasp_height: bool = False
     """Lift a shorter novel object into the fingers at the grasp (needs the original object's height)."""
     original_height_m: float = 0.0
@@ -72,6 +75,7 @@ class AugmentConfig:
             shadow=self.shadow,
             shadow_strength=self.shadow_strength,
             jitter=self.jitter,
+            match_exposure=self.match_exposure,
             align_grasp_height=self.align_grasp_height,
             original_height_m=self.original_height_m or None,
             device=self.device,

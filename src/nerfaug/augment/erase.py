@@ -131,7 +131,8 @@ def _prepare_dir(root: Path, key: str, stage_keys: dict, meta_doc: dict, rebuild
         old = json.loads((root / META).read_text())
     except (OSError, json.JSONDecodeError):
         old = None
-    if old is not None and old.get("key") == key and old.get("format") == FORMAT and not rebuild:
+    if old is not None and old.get("key") == key and old.get("format") == FORMAT and old.get("version") == VERSION \
+            and not rebuild:
         return True
     if old is None or rebuild or old.get("format") != FORMAT or old.get("version") != VERSION:
         clear_cache_dir(root)
@@ -158,7 +159,7 @@ def _stage_ok(path: Path) -> dict | None:
 def _save_stage(path: Path, st: dict) -> None:
     arrays = {"T_world_obj": st["T_world_obj"], "grasp_events_json": np.array(json.dumps(events_to_json(st["grasp_events"])))}
     for cam, m in st["mask"].items():
-        arrays[f"mask/{cam}"], arrays[f"explained/{cam}"] = m, st["explained"][cam]
+        arrays[f"mask/{cam}"], arrays[f"explained/{cam}"], arrays[f"gain/{cam}"] = m, st["explained"][cam], st["gain"][cam]
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, **arrays)
@@ -168,7 +169,8 @@ def _save_stage(path: Path, st: dict) -> None:
 def _unpack_stage(d: dict, meta) -> dict:
     return {"T_world_obj": d["T_world_obj"], "grasp_events": d["grasp_events"],
             "mask": {c.name: d[f"mask/{c.name}"] for c in meta.cameras},
-            "explained": {c.name: d[f"explained/{c.name}"] for c in meta.cameras}}
+            "explained": {c.name: d[f"explained/{c.name}"] for c in meta.cameras},
+            "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras}}
 
 
 def _load_episode(reader: DatasetReader, i: int):

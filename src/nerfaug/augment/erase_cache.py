@@ -7,8 +7,8 @@ CACHE/
   stage_masks/episode_NNNNNN.npz   first-pass object masks + pose chain of one episode (resume point)
   gripper.npz                finger models of wrist cameras, plates of static cameras
   background/                background NeRF (safetensors + json), when fill = nerf
-  episodes/episode_NNNNNN.h5 the product: object_free, mask_object, mask_gripper per camera, T_world_obj,
-                             grasp_events (JSON attribute)
+  episodes/episode_NNNNNN.h5 the product: object_free, mask_object, mask_gripper, exposure_gain per camera,
+                             T_world_obj, grasp_events (JSON attribute)
 ```
 Every file is written under a temporary name and renamed into place, so a crash leaves complete files only;
 a rerun with the same key resumes, a different key (other demos, model or config) rebuilds, and a file that
@@ -29,7 +29,7 @@ import numpy as np
 from nerfaug.geometry.pose_chain import GraspEvent
 
 FORMAT = "nerfaug-erase-cache"
-VERSION = 1
+VERSION = 2  # 2: exposure_gain per camera
 META = "erase.json"
 _OURS = (META, "stage_masks", "gripper.npz", "background", "episodes")
 
@@ -92,7 +92,8 @@ def events_from_json(d: list[dict]) -> list[GraspEvent]:
 
 
 def write_episode(root: Path, i: int, entry: dict) -> None:
-    """entry: object_free / mask_object / mask_gripper {cam: array}, T_world_obj [T, 4, 4], grasp_events."""
+    """entry: object_free / mask_object / mask_gripper {cam: array}, exposure_gain {cam: [T]}, T_world_obj [T, 4, 4],
+    grasp_events."""
     def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"], f.attrs["version"], f.attrs["episode"] = FORMAT, VERSION, i
@@ -102,6 +103,8 @@ def write_episode(root: Path, i: int, entry: dict) -> None:
                 for cam, x in entry[group].items():
                     chunks = (1,) + x.shape[1:] if len(x) else None
                     f.create_dataset(f"{group}/{cam}", data=x, chunks=chunks, compression="gzip", compression_opts=3)
+            for cam, g in entry["exposure_gain"].items():
+                f.create_dataset(f"exposure_gain/{cam}", data=np.asarray(g, np.float32))
     atomic_write(episode_file(root, i), write)
 
 
@@ -115,7 +118,7 @@ def read_episode(root: Path, i: int, cameras: list[str] | None = None) -> dict:
             T_wo = f["T_world_obj"][()]
             out = {"T_world_obj": T_wo, "grasp_events": events_from_json(json.loads(f.attrs["grasp_events"]))}
             cams = cameras if cameras is not None else list(f["object_free"].keys())
-            for group in ("object_free", "mask_object", "mask_gripper"):
+            for group in ("object_free", "mask_object", "mask_gripper", "exposure_gain"):
                 out[group] = {c: f[f"{group}/{c}"][()] for c in cams}
     except (OSError, KeyError, ValueError, json.JSONDecodeError) as e:
         raise EraseCacheError(f"{path} (episode {i}): unreadable or incomplete erase-cache file ({e}); rerun "
@@ -123,7 +126,8 @@ def read_episode(root: Path, i: int, cameras: list[str] | None = None) -> dict:
     T = len(out["T_world_obj"])
     for c in out["object_free"]:
         shapes = (out["object_free"][c].shape[:3], out["mask_object"][c].shape, out["mask_gripper"][c].shape)
-        if len({s[0] for s in shapes}) != 1 or shapes[0][0] != T or shapes[0] != shapes[1] or shapes[1] != shapes[2]:
+        if len({s[0] for s in shapes}) != 1 or shapes[0][0] != T or shapes[0] != shapes[1] or shapes[1] != shapes[2] \
+                or out["exposure_gain"][c].shape != (T,):
             raise EraseCacheError(f"{path} (episode {i}), camera {c!r}: array shapes {shapes} disagree with the "
                                   f"{T} poses; rerun `nerfaug erase` to recompute it")
     return out
@@ -166,8 +170,8 @@ class EraseCache:
 
     def load(self, i: int) -> dict:
         """-> dict(object_free={cam: uint8 [T, H, W, 3]}, mask_object={cam: uint8 [T, H, W]} (soft, 255 = object),
-        mask_gripper={cam: uint8 [T, H, W]} (255 = in front of the object), T_world_obj [T, 4, 4],
-        grasp_events [GraspEvent])."""
+        mask_gripper={cam: uint8 [T, H, W]} (255 = in front of the object), exposure_gain={cam: float32 [T]} (how
+        much brighter the original looked than its model renders it), T_world_obj [T, 4, 4], grasp_events)."""
         if i not in self.indices:
             raise EraseCacheError(f"{self.root}: episode {i} is not in the erase cache (it has {len(self)} episodes: "
                                   f"{self.indices[:5]}{'...' if len(self) > 5 else ''})")

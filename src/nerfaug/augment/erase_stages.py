@@ -36,22 +36,25 @@ def held_mask(events, T: int) -> np.ndarray:
 
 def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, prompts: dict | None = None,
                   sam=None) -> dict:
-    """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "explained": {cam: uint8 {0, 1}}}."""
+    """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "explained": {cam: uint8 {0, 1}},
+    "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model)}."""
     where = f"episode {i}"
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
-    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "explained": {}}
+    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "explained": {}, "gain": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
         T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
         if model is not None:
-            m, expl = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(), device=cfg.device)
+            m, expl, gain = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
+                                             device=cfg.device)
         else:
+            gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
                               f"{where}, camera {cam.name!r}")
             expl = (m > 127).astype(np.uint8)
-        out["mask"][cam.name], out["explained"][cam.name] = m, expl
+        out["mask"][cam.name], out["explained"][cam.name], out["gain"][cam.name] = m, expl, gain
     return out
 
 
@@ -145,10 +148,11 @@ def _fill_nerf(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.nd
 
 
 def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
-    """-> the cache entry of one episode: object_free, mask_object, mask_gripper per camera, pose chain."""
+    """-> the cache entry of one episode: object_free, mask_object, mask_gripper, exposure_gain per camera, pose
+    chain."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
-             "object_free": {}, "mask_object": {}, "mask_gripper": {}}
+             "object_free": {}, "mask_object": {}, "mask_gripper": {}, "exposure_gain": stage["gain"]}
     for cam in meta.cameras:
         frames = ep.frames[cam.name]
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg)

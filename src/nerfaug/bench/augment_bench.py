@@ -205,7 +205,8 @@ def _render_rate(cfg, task_dir: Path, model_path: Path, index: int, frames: int 
     ts = np.unique(np.linspace(0, ep.num_steps - 1, frames).round().astype(int))
     sub_ep = types.SimpleNamespace(T_world_gripper=ep.T_world_gripper[ts])  # all render_episode reads of it
     sub = {"T_world_obj": entry["T_world_obj"][ts], "grasp_events": [],
-           **{g: {c: x[ts] for c, x in entry[g].items()} for g in ("object_free", "mask_object", "mask_gripper")}}
+           **{g: {c: x[ts] for c, x in entry[g].items()}
+              for g in ("object_free", "mask_object", "mask_gripper", "exposure_gain")}}
     opts, model = _render_opts(cfg, task_dir), ObjectModel.load(model_path, device=cfg.device)
     times = []
     for _ in range(repeats):
@@ -473,17 +474,7 @@ def _markdown(res: dict) -> str:
 
 
 def _print(res: dict) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    con = Console(width=max(Console().width, 220))
-    for title, (h, rows) in _tables(res).items():
-        tab = Table(title=title)
-        for c in h:
-            tab.add_column(c)
-        for r in rows:
-            tab.add_row(*[str(v) for v in r])
-        con.print(tab)
+    con = report.print_tables(_tables(res), min_width=220)
     for t in res["tasks"]:
         if "error" in t:
             con.print(f"[red]{t['task']} failed:[/] {t['error']}\n{t['traceback']}")

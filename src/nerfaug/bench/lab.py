@@ -89,11 +89,17 @@ def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, i
     from nerfaug.policy.config import PolicyConfig
     from nerfaug.policy.train import TrainConfig, train
 
-    if not (out / "config.json").is_file():
+    if not policy_done(out):  # a checkpoint saved mid-training (save_every) is resumed, not taken as done
         train(TrainConfig(datasets=tuple(datasets), output=out, steps=steps, time_budget_s=budget_s, device=device,
-                          threads=threads, log_every=0,
+                          threads=threads, log_every=0, resume=(out / "config.json").is_file(),
                           policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)))
     return out
+
+
+def policy_done(out: Path) -> bool:
+    """A finished policy: only the final save records `train_seconds` (periodic saves lack it)."""
+    cfg = Path(out) / "config.json"
+    return cfg.is_file() and "train_seconds" in json.loads(cfg.read_text()).get("provenance", {})
 
 
 def evaluate_policy(policy: Path, task: str, obj: str, trials: int, out_json: Path, device: str = "cpu",

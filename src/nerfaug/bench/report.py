@@ -109,3 +109,19 @@ def html_page(title: str, sections: list[tuple[str, str]]) -> str:
     body = "".join(f"<h2>{html.escape(h)}</h2>{inner}" for h, inner in sections)
     return f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{css}</style>" \
            f"</head><body><h1>{html.escape(title)}</h1>{body}</body></html>"
+
+
+def print_tables(tables: dict[str, tuple[list[str], list[list]]], min_width: int = 200):
+    """Print {title: (header, rows)} as rich tables; returns the console (for what the caller prints after)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console(width=max(Console().width, min_width))
+    for title, (header, rows) in tables.items():
+        tab = Table(title=title)
+        for c in header:
+            tab.add_column(c)
+        for r in rows:
+            tab.add_row(*[str(v) for v in r])
+        con.print(tab)
+    return con

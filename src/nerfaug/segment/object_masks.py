@@ -64,11 +64,43 @@ def render_model(model, intr: Intrinsics, T_obj_cam: np.ndarray, chunk: int, dev
     return np.concatenate(rgbs), np.concatenate(alphas), np.concatenate(depths)
 
 
+GAIN_RANGE = (0.25, 2.0)  # beyond this the "object" pixels are surely something else (a wrong pose, a hand)
+
+
+def exposure_gain(frames: np.ndarray, rgb: np.ndarray, alpha: np.ndarray, min_pixels: int = 30,
+                  window: int = 5) -> np.ndarray:
+    """How much brighter the original object looks in each frame than its model renders it -> float32 [T].
+
+    The model learned the object under the capture's light; in a demo it may sit in the gripper's shadow or
+    under another exposure. The gain is the median luminance ratio observed / rendered over the confidently
+    covered silhouette (alpha >= 0.95, eroded 1 px); the median shrugs off fingers covering under half of it.
+    Frames with fewer than `min_pixels` such pixels take the nearest measured frame's gain (1 with none), and a
+    running median over `window` frames removes flicker. frames, rgb uint8 [T, H, W, 3]; alpha float [T, H, W].
+    """
+    import cv2
+
+    w = np.array([0.299, 0.587, 0.114], np.float32)
+    gains = np.full(len(alpha), np.nan, np.float32)
+    for t in range(len(alpha)):
+        inner = cv2.erode((alpha[t] >= 0.95).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        if inner.sum() >= min_pixels:
+            y_obs, y_ren = frames[t][inner].astype(np.float32) @ w, rgb[t][inner].astype(np.float32) @ w
+            gains[t] = np.median((y_obs + 1.0) / (y_ren + 1.0))
+    ok = np.flatnonzero(np.isfinite(gains))
+    if not len(ok):
+        return np.ones(len(alpha), np.float32)
+    gains = gains[ok[np.abs(np.arange(len(alpha))[:, None] - ok[None]).argmin(1)]]
+    h = window // 2
+    smooth = np.array([np.median(gains[max(0, t - h): t + h + 1]) for t in range(len(gains))], np.float32)
+    return np.clip(smooth, *GAIN_RANGE).astype(np.float32)
+
+
 def masks_from_model(
     model, intr: Intrinsics, frames: np.ndarray, T_obj_cam: np.ndarray, held: np.ndarray, radius_m: float,
     opts: MaskOptions, occluders: np.ndarray | None = None, device: str = "cpu",
-) -> tuple[np.ndarray, np.ndarray]:
-    """One camera of one episode -> (soft mask uint8 [T, H, W], explained uint8 [T, H, W] {0, 1}).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One camera of one episode -> (soft mask uint8 [T, H, W], explained uint8 [T, H, W] {0, 1}, exposure
+    gain float32 [T] (`exposure_gain`)).
 
     frames uint8 [T, H, W, 3]; T_obj_cam [T, 4, 4]; held bool [T] (object in the gripper); radius_m the object's
     bounding radius; occluders uint8 [T, H, W] (> 0: in front of the object, never object).
@@ -94,4 +126,4 @@ def masks_from_model(
         out[t] = feather(m)
         if occ is not None:
             out[t][occ > 0] = 0
-    return out, explained
+    return out, explained, exposure_gain(frames, rgb, alpha)

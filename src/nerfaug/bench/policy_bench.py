@@ -1,0 +1,327 @@
+"""`nerfaug bench policy`: do policies trained on augmented demos handle novel objects? (the paper's Table 1)
+
+Per task, one behaviour-cloning policy per row, each evaluated in the lab on the original object and on novel ones:
+
+  default  the original demos only
+  nerfaug  the original demos + the same demos with the novel object's NeRF drawn in (mixed; --no-mix: augmented only)
+  paste2d  the original demos + the same demos with the 2D baseline's paste (augment.baseline2d), mixed likewise
+  colour   the original demos, trained with colour jitter (PolicyConfig.color_jitter)
+  oracle   the original demos + demos recorded with the novel object itself, mixed likewise
+
+default and colour are one policy per task; nerfaug, paste2d and oracle one per novel object, evaluated on their
+own novel object and on the original (the original column pools their trials). Every policy of a task runs the same
+evaluation seeds (1_000_000 + i: disjoint from the recording seeds, which stay below 1_000_000), so rows are paired.
+Cells: successes / trials = rate [95% Wilson interval]. The issue asks for >= 20 trials per cell (the default).
+
+Every stage (demos, captures, NeRFs, erase, augment, paste, oracle demos, policies, evaluations) is cached under
+--out and a rerun resumes; OUT/settings.json refuses a rerun whose settings would mix products made differently.
+Reproduce: `nerfaug bench policy --out runs/bench/policy` (all five tasks) or `nerfaug bench policy --quick`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+from nerfaug.bench import lab, report
+from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, label, print_summary,
+                                           write_report)
+
+ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
+# The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
+PRODUCT_FIELDS = ("episodes", "views", "nerf_seconds", "nerf_steps", "policy_steps", "policy_budget_s", "image_size",
+                  "color_jitter", "mix", "fast_erase", "seed")
+
+
+@dataclasses.dataclass
+class PolicyBenchConfig:
+    """Success of Default / NeRF-Aug / 2D paste / colour jitter / Oracle policies on novel objects (Table 1)."""
+
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("runs/bench/policy")
+    """Work and report folder (every stage cached here; a rerun resumes). --quick alone uses runs/bench/policy_quick."""
+    tasks: tuple[str, ...] = ALL_TASKS
+    """Lab tasks to run (see `nerfaug sim list`)."""
+    objects: tuple[str, ...] = ()
+    """Novel objects: NAME (every task) or TASK:NAME (that task only); empty = each task's own novel objects."""
+    rows: tuple[str, ...] = METHODS
+    """Methods (table rows) to train and evaluate, a subset of: default nerfaug paste2d colour oracle."""
+    episodes: int = 20
+    """Expert demos of the original object per task (and of each novel object, for Oracle)."""
+    trials: int = 20
+    """Evaluation trials per policy and object (>= 1; the issue asks for >= 20 per cell)."""
+    views: int = 100
+    """Capture views per object NeRF."""
+    nerf_seconds: float = 45.0
+    """Training budget of each object NeRF (0: bounded by --nerf-steps only, exactly repeatable)."""
+    nerf_steps: int = 2000
+    """Step cap of each object NeRF."""
+    policy_steps: int = 1500
+    """Optimizer steps per policy."""
+    policy_budget_s: float = 90.0
+    """Wall-clock cap per policy's training (0 = none)."""
+    image_size: int = 64
+    """Policy input side in pixels (frames are recorded at 128x128 and downscaled)."""
+    color_jitter: float = 0.3
+    """Colour-jitter strength of the colour-randomisation row (PolicyConfig.color_jitter, in (0, 1])."""
+    mix: bool = True
+    """Train NeRF-Aug, 2D paste and Oracle on the original demos plus their own (True) or on their own only."""
+    per_novel_original: bool = True
+    """Also evaluate each NeRF-Aug / 2D paste / Oracle policy on the original object (their pooled original cell);
+    off saves about a third of all evaluation trials."""
+    fast_erase: bool = False
+    """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
+    augment_bench_json: Path | None = None
+    """Optional OUT/augment_bench.json of `nerfaug bench augment`: its fidelity and time tables join the report."""
+    strip_frames: int = 6
+    """Frames per row of the frame strips."""
+    device: str = "cpu"
+    """Torch device (cpu or cuda)."""
+    threads: int = 0
+    """Torch CPU threads for training and evaluation (0: all cores)."""
+    seed: int = 0
+    """First recording seed (original and Oracle demos share it: the same initial scenes)."""
+    quick: bool = False
+    """Smoke settings: 2 demos, 2 trials, 40 views, 12 s NeRFs, 60-step policies, fast erase, the first task
+    (unless --tasks) and its first novel object (unless --objects)."""
+
+    def __post_init__(self) -> None:
+        from nerfaug.policy.config import PolicyConfig
+        from nerfaug.sim.objects import check_object_name
+        from nerfaug.sim.tasks import get_task
+
+        self.tasks, self.objects, self.rows = tuple(self.tasks), tuple(self.objects), tuple(self.rows)
+        if not self.tasks:
+            raise ValueError("bench policy: give at least one --tasks")
+        for t in self.tasks:
+            get_task(t)  # raises naming the valid tasks
+        for o in self.objects:
+            if ":" in o:
+                get_task(o.split(":", 1)[0])
+            check_object_name(o.split(":", 1)[-1])
+        bad = [r for r in self.rows if r not in METHODS]
+        if bad or not self.rows or len(set(self.rows)) != len(self.rows):
+            raise ValueError(f"bench policy: --rows must be distinct names from {' '.join(METHODS)}, got {self.rows}")
+        checks = [("episodes", self.episodes >= 1, ">= 1"), ("trials", self.trials >= 1, ">= 1 (the issue asks >= 20)"),
+                  ("views", self.views >= 8, ">= 8"), ("nerf_seconds", self.nerf_seconds >= 0, ">= 0"),
+                  ("nerf_steps", self.nerf_steps >= 1, ">= 1"), ("policy_steps", self.policy_steps >= 1, ">= 1"),
+                  ("policy_budget_s", self.policy_budget_s >= 0, ">= 0 (0 = none)"),
+                  ("color_jitter", 0 < self.color_jitter <= 1, "in (0, 1]"), ("threads", self.threads >= 0, ">= 0"),
+                  ("strip_frames", self.strip_frames >= 1, ">= 1")]
+        for name, ok, want in checks:
+            if not ok:
+                raise ValueError(f"bench policy: --{name.replace('_', '-')} is {getattr(self, name)!r}, need {want}")
+        PolicyConfig(image_size=self.image_size, color_jitter=self.color_jitter)  # its own size checks, early
+        if self.augment_bench_json is not None and not Path(self.augment_bench_json).is_file():
+            raise ValueError(f"bench policy: --augment-bench-json {self.augment_bench_json} does not exist; run "
+                             "`nerfaug bench augment` first or leave the option out")
+        if self.quick:
+            self._apply_quick()
+        for t in self.tasks:
+            self.novel_for(t)  # an object filter that names a task's original fails here, not hours later
+
+    def _apply_quick(self) -> None:
+        self.out = Path("runs/bench/policy_quick") if self.out == Path("runs/bench/policy") else self.out
+        self.tasks = self.tasks[:1] if self.tasks == ALL_TASKS else self.tasks
+        self.episodes, self.trials, self.views = min(self.episodes, 2), min(self.trials, 2), min(self.views, 40)
+        self.nerf_seconds, self.policy_steps, self.policy_budget_s = 12.0, min(self.policy_steps, 60), 30.0
+        self.fast_erase = True
+
+    def novel_for(self, task: str) -> list[str]:
+        from nerfaug.sim.tasks import get_task
+
+        t = get_task(task)
+        picked = [o.split(":", 1)[-1] for o in self.objects if ":" not in o or o.split(":", 1)[0] == task]
+        picked = list(dict.fromkeys(picked or (t.novel[:1] if self.quick else t.novel)))
+        if t.original in picked:
+            raise ValueError(f"bench policy: {task}: a novel object must differ from the original {t.original!r}")
+        return picked
+
+
+# ---------------------------------------------------------------------------------------------- stages
+def _n_episodes(path: Path) -> int:
+    return len(list(Path(path).glob("episode_*.hdf5"))) if Path(path).is_dir() else 0
+
+
+def _augmented_complete(path: Path, n: int) -> bool:
+    """The augment stage leaves out episodes without a detected grasp (listed in skipped.json)."""
+    skipped = json.loads((path / "skipped.json").read_text()) if (path / "skipped.json").is_file() else []
+    return (path / "meta.json").is_file() and _n_episodes(path) + len(skipped) >= n
+
+
+def _object_model(cfg, clock, obj: str) -> tuple[Path, Path]:
+    # Shared by every task; the model is named by its folder (augment names its output after it).
+    cap, mdl = cfg.out / "objects" / "captures" / obj, cfg.out / "objects" / "models" / obj
+    with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
+        lab.capture_object(obj, cap, cfg.views, 128)
+    with clock.stage(f"NeRF {obj}", (mdl / "config.json").is_file()):
+        lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device, cfg.nerf_steps)
+    return cap, mdl
+
+
+def _try(errors: dict, key: str, fn):
+    """One novel object's failing stage (e.g. the expert cannot grasp it) must not hide the other rows."""
+    try:
+        return fn()
+    except Exception as e:  # noqa: BLE001 - reported in the table notes and the JSON
+        errors[key] = f"{type(e).__name__}: {e}"
+        return None
+
+
+def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dict) -> dict:
+    """The per-novel datasets the chosen rows need: augmented, pasted, Oracle demos (None where a stage failed)."""
+    from nerfaug.augment.baseline2d import write_baseline_dataset
+
+    static, n, out = task.swap_role == "static", cfg.episodes, {}
+    if "nerfaug" in cfg.rows:
+        aug = d / "augmented" / novel
+        with clock.stage(f"{task.name}: augment {novel}", _augmented_complete(aug, n)):
+            out["nerfaug"] = _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
+                d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device)[0])
+    if "paste2d" in cfg.rows:
+        paste = d / "paste2d" / novel
+        with clock.stage(f"{task.name}: paste2d {novel}", _n_episodes(paste) >= n):
+            out["paste2d"] = _try(errors, f"paste2d/{novel}", lambda: Path(write_baseline_dataset(
+                d / "demos", d / "erase", *models[novel], paste, cfg.device)["out"]))
+    if "oracle" in cfg.rows:
+        demos = d / "oracle_demos" / novel
+        with clock.stage(f"{task.name}: record oracle {novel}", _n_episodes(demos) >= n):
+            out["oracle"] = _try(errors, f"oracle/{novel}",
+                                 lambda: lab.record_demos(task.name, novel, n, cfg.seed, demos))
+    return out
+
+
+def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) -> dict:
+    """{policy key: path} for every row; key = method, or method/novel for the per-novel rows."""
+    shared = [m for m in ("default", "colour") if m in cfg.rows]
+    jobs = {m: ([d / "demos"], cfg.color_jitter if m == "colour" else 0.0) for m in shared}
+    for novel, per in data.items():
+        for m, ds in per.items():
+            if ds is not None:
+                jobs[f"{m}/{novel}"] = (([d / "demos"] if cfg.mix else []) + [Path(ds)], 0.0)
+    out = {}
+    for key, (datasets, jitter) in jobs.items():
+        p = d / "policies" / key.replace("/", "_")
+        with clock.stage(f"{task_name}: train {key}", lab.policy_done(p)):
+            out[key] = _try(errors, key, lambda: lab.train_policy(datasets, p, cfg.policy_steps, cfg.policy_budget_s,
+                                                                  cfg.image_size, cfg.device, jitter, cfg.threads))
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def _summary(r: dict) -> dict:
+    return {"successes": int(r["successes"]), "trials": int(r["trials"]), "success_rate": float(r["success_rate"]),
+            "ci95": [float(x) for x in r["ci95"]], "seeds": [min(r["seeds"]), max(r["seeds"])],
+            "seconds": r.get("seconds")}
+
+
+def _evaluate_all(cfg, clock, task, d: Path, policies: dict, novel: list[str], errors: dict) -> dict:
+    """{policy key: {object: summary}}; the eval JSON's name carries the trial count, so a new --trials re-runs."""
+    evals = {}
+    for key, path in policies.items():
+        own = [task.original] * cfg.per_novel_original + [key.split("/", 1)[-1]]
+        objs = [task.original, *novel] if "/" not in key else own
+        for obj in objs:
+            js = d / "evals" / f"{key.replace('/', '_')}__{obj}__n{cfg.trials}.json"
+            js.parent.mkdir(parents=True, exist_ok=True)
+            with clock.stage(f"{task.name}: eval {key} on {obj}", js.is_file()):
+                r = _try(errors, f"eval {key} on {obj}",
+                         lambda: lab.evaluate_policy(path, task.name, obj, cfg.trials, js, cfg.device))
+            if r is not None:
+                evals.setdefault(key, {})[obj] = _summary(r)
+    return evals
+
+
+def _run_task(cfg, clock, task_name: str) -> dict:
+    from nerfaug.sim.tasks import get_task
+
+    task, d, novel, errors = get_task(task_name), cfg.out / task_name, cfg.novel_for(task_name), {}
+    with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
+        lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos")
+    models = {}
+    if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
+        models = {o: _object_model(cfg, clock, o) for o in [task.original, *novel]}
+        meta = d / "erase" / "erase.json"
+        done = meta.is_file() and json.loads(meta.read_text()).get("complete")
+        with clock.stage(f"{task_name}: erase", bool(done)):
+            lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static", cfg.fast_erase,
+                      cfg.device)
+    data = {o: _novel_data(cfg, clock, task, d, o, models, errors) for o in novel}
+    policies = _train_all(cfg, clock, task_name, d, data, errors)
+    evals = _evaluate_all(cfg, clock, task, d, policies, novel, errors)
+    pictures = {o: _try(errors, f"strip {o}", lambda: _strip(cfg, d, o, data[o])) for o in novel}
+    return {"task": task_name, "original": task.original, "novel": novel, "static": task.swap_role == "static",
+            "episodes": _n_episodes(d / "demos"), "policies": {k: str(v) for k, v in policies.items()},
+            "evals": evals, "errors": errors, "pictures": {o: p for o, p in pictures.items() if p}}
+
+
+def _strip(cfg, d: Path, novel: str, data: dict) -> dict:
+    """PNG rows: original demo | NeRF-Aug | 2D paste | Oracle demo (same seed; those that exist), frames at the
+    same fractions of each episode's time. Returns {png: path relative to OUT, rows: row names}."""
+    from nerfaug.data.episodes import DatasetReader
+
+    names = ["original"] + [m for m in PER_NOVEL if data.get(m) and _n_episodes(data[m])]
+    readers = [DatasetReader(d / "demos")] + [DatasetReader(data[m]) for m in names[1:]]
+    cam = readers[0].meta.cameras[0].name
+    i = readers[1].indices[0] if len(readers) > 1 else readers[0].indices[0]  # augment may have left some out
+    rows = []
+    for r in readers:
+        frames = r.load(i if i in r.indices else r.indices[0]).frames[cam]
+        rows.append([frames[t] for t in np.linspace(0, len(frames) - 1, cfg.strip_frames).round().astype(int)])
+    png = report.save_png(cfg.out / "pictures" / f"{d.name}_{novel}_strip.png", report.frame_strip(rows, scale=2))
+    return {"png": str(png.relative_to(cfg.out)), "rows": names}
+
+
+# ---------------------------------------------------------------------------------------------- the run
+def _check_settings(cfg) -> None:
+    path, now = cfg.out / "settings.json", {k: getattr(cfg, k) for k in PRODUCT_FIELDS}
+    old = json.loads(path.read_text()) if path.is_file() else now
+    diff = {k: (old.get(k), v) for k, v in now.items() if old.get(k) != v}
+    if diff:
+        raise ValueError(f"bench policy: {cfg.out} holds products made with other settings {diff} (old, new); "
+                         "use another --out, or delete it to start afresh")
+    report.save_json(path, now)
+
+
+def run(cfg: Annotated[PolicyBenchConfig, tyro.conf.OmitArgPrefixes]) -> dict:
+    """Train and evaluate every row on every task; print tables, write policy_bench.json/.md and report.html."""
+    import torch
+
+    torch.set_num_threads(cfg.threads or max(1, os.cpu_count() or 1))
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    _check_settings(cfg)
+    t0, clock, tasks = time.perf_counter(), lab.StageClock(cfg.out / "timings.json"), []
+    for t in cfg.tasks:
+        try:
+            tasks.append(_run_task(cfg, clock, t))
+        except Exception as e:  # one task's failure must not hide the others' figures: report it, go on
+            import traceback
+
+            tasks.append({"task": t, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
+    res = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(cfg).items()},
+           "labels": {m: label(m, cfg) for m in METHODS}, "command": _command(cfg),
+           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+                      f"torch {torch.__version__}, threads {torch.get_num_threads()}, device {cfg.device}",
+           "timings": clock.rows, "tasks": tasks, "wall_s_this_run": round(time.perf_counter() - t0, 1),
+           "fidelity": fidelity_tables(cfg.augment_bench_json), "created": time.strftime("%Y-%m-%d %H:%M:%S")}
+    write_report(res, cfg.out)
+    print_summary(res)
+    return res
+
+
+def _command(cfg) -> str:
+    parts = ["nerfaug bench policy"]
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if f.name == "quick" or v == f.default or (cfg.quick and f.name in PRODUCT_FIELDS + ("trials", "out")):
+            continue  # --quick sets those itself
+        flag = "--" + f.name.replace("_", "-")
+        parts.append(flag if v is True else f"--no-{flag[2:]}" if v is False else
+                     f"{flag} {' '.join(map(str, v))}" if isinstance(v, tuple) else f"{flag} {v}")
+    return " ".join(parts + ["--quick"] * cfg.quick)

@@ -1,0 +1,167 @@
+"""`nerfaug bench policy`: config checks, the 2D-paste dataset on a tiny real lab dataset, Table 1 from a real run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nerfaug.bench import policy_bench as pb
+from nerfaug.bench import policy_report as pr
+from nerfaug.data.episodes import DatasetReader
+
+
+# ---------------------------------------------------------------------------------------------- config
+def test_config_errors_say_what_to_fix():
+    with pytest.raises(ValueError, match="unknown task 'juggle'"):
+        pb.PolicyBenchConfig(tasks=("juggle",))
+    with pytest.raises(ValueError, match="--rows must be distinct names from default nerfaug"):
+        pb.PolicyBenchConfig(rows=("default", "nerf"))
+    with pytest.raises(ValueError, match="--rows"):
+        pb.PolicyBenchConfig(rows=("default", "default"))
+    with pytest.raises(ValueError, match="--trials is 0, need >= 1"):
+        pb.PolicyBenchConfig(trials=0)
+    with pytest.raises(ValueError, match="--color-jitter"):
+        pb.PolicyBenchConfig(color_jitter=0.0)
+    with pytest.raises(ValueError, match="unknown object 'unobtainium'"):
+        pb.PolicyBenchConfig(objects=("lift_up_high:unobtainium",))
+    with pytest.raises(ValueError, match="must differ from the original 'orange_juice'"):
+        pb.PolicyBenchConfig(tasks=("lift_up_high",), objects=("lift_up_high:orange_juice",))
+    with pytest.raises(ValueError, match="does not exist"):
+        pb.PolicyBenchConfig(augment_bench_json=Path("/nonexistent/augment_bench.json"))
+
+
+def test_quick_and_object_filters():
+    q = pb.PolicyBenchConfig(quick=True)
+    assert q.tasks == ("remove_object",) and q.novel_for("remove_object") == ["popcorn"]
+    assert (q.episodes, q.trials, q.out) == (2, 2, Path("runs/bench/policy_quick")) and q.fast_erase
+    c = pb.PolicyBenchConfig(tasks=("lift_up_high", "remove_object"), objects=("popcorn", "lift_up_high:yellow_book"))
+    assert c.novel_for("lift_up_high") == ["popcorn", "yellow_book"] and c.novel_for("remove_object") == ["popcorn"]
+    assert pb.PolicyBenchConfig(tasks=("cook_with_pot",)).novel_for("cook_with_pot") == ["butter", "yellow_milk"]
+
+
+# ---------------------------------------------------------------------------------------------- 2D paste dataset
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The tiny real lab dataset of tests/augment/test_pipeline.py (a module fixture there, not a conftest)."""
+    from nerfaug.augment.erase import run_erase
+    from nerfaug.augment.erase_config import EraseConfig
+    from nerfaug.bench import lab
+
+    root = tmp_path_factory.mktemp("paste")
+    demos = lab.record_demos("lift_up_high", "", 2, 0, root / "demos", size=48)
+    cap = lab.capture_object("popcorn", root / "cap", views=24, size=48)
+    model = lab.train_model(cap, root / "model", seconds=0.0, steps=40)  # step-bounded: repeatable
+    cache = root / "erase"
+    run_erase(EraseConfig(dataset=demos, out=cache, roi_min=(-0.05, -0.05, 0.0), roi_max=(0.05, 0.05, 0.16),
+                          fill="telea"))
+    return root, demos, cap, model, cache
+
+
+def _bytes(root: Path) -> dict:
+    return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_baseline_dataset_keeps_actions_and_pastes_inside_the_original(tiny):
+    from nerfaug.augment.baseline2d import write_baseline_dataset
+    from nerfaug.augment.erase_cache import EraseCache
+
+    root, demos, cap, model, cache = tiny
+    before, cache_before = _bytes(demos), _bytes(cache)
+    r = write_baseline_dataset(demos, cache, cap, model, root / "paste")
+    assert r["episodes_written"] == 2 and r["frames_pasted"] > 0
+    assert _bytes(demos) == before and _bytes(cache) == cache_before  # the inputs are only read
+    src, out = DatasetReader(demos), DatasetReader(root / "paste")
+    assert out.meta.extra["provenance"]["stage"] == "baseline2d"
+    assert out.meta.extra["provenance"]["source_hash"] == src.hash()
+    assert out.meta.cameras == src.meta.cameras and out.indices == src.indices
+    changed = []
+    for i in src.indices:
+        a, b, m_orig = src.load(i), out.load(i), EraseCache(cache).load(i)["mask_object"]["wrist"]
+        for f in ("actions", "T_world_gripper", "gripper_opening"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+        m = b.extras["mask_novel_wrist"]
+        np.testing.assert_array_equal(b.frames["wrist"][m == 0], a.frames["wrist"][m == 0])
+        for t in np.nonzero(m.reshape(len(m), -1).max(1))[0]:  # the paste stays in the original's box
+            ys, xs = np.nonzero(m_orig[t] > 127)
+            py, px = np.nonzero(m[t])
+            assert ys.min() <= py.min() and py.max() <= ys.max() and xs.min() <= px.min() and px.max() <= xs.max()
+        changed.append(np.abs(b.frames["wrist"][m > 127].astype(int) - a.frames["wrist"][m > 127].astype(int)))
+    assert np.concatenate(changed).mean() > 5  # where the cut-out was pasted, the frame changed
+
+
+def test_baseline_dataset_resumes_per_episode(tiny):
+    from nerfaug.augment.baseline2d import write_baseline_dataset
+
+    root, demos, cap, model, cache = tiny
+    first = write_baseline_dataset(demos, cache, cap, model, root / "resume")
+    ref = DatasetReader(first["out"]).load(1).frames["wrist"].copy()
+    (Path(first["out"]) / "episode_000001.hdf5").unlink()  # as if the run had died before this episode
+    again = write_baseline_dataset(demos, cache, cap, model, root / "resume")
+    assert (again["episodes_already_done"], again["episodes_written"]) == (1, 1)
+    np.testing.assert_array_equal(DatasetReader(again["out"]).load(1).frames["wrist"], ref)
+
+
+# ---------------------------------------------------------------------------------------------- tables
+def _ev(k: int, n: int) -> dict:
+    from nerfaug.policy.evaluate import wilson_interval
+
+    return {"successes": k, "trials": n, "success_rate": k / n, "ci95": list(wilson_interval(k, n))}
+
+
+def test_table1_pools_the_per_novel_policies_and_keeps_the_method_order():
+    t = {"task": "lift_up_high", "original": "orange_juice", "novel": ["popcorn", "yellow_book"], "errors": {},
+         "evals": {"nerfaug/yellow_book": {"orange_juice": _ev(7, 20), "yellow_book": _ev(3, 20)},
+                   "default": {"orange_juice": _ev(20, 20), "popcorn": _ev(0, 20), "yellow_book": _ev(1, 20)},
+                   "nerfaug/popcorn": {"orange_juice": _ev(5, 20), "popcorn": _ev(3, 20)}}}
+    cfg = pb.PolicyBenchConfig(tasks=("lift_up_high",))
+    labels = {m: pr.label(m, cfg) for m in pr.METHODS}
+    header, rows = pr.table1(t, ("oracle", "nerfaug", "default"), labels)
+    assert header == ["method", "original: orange_juice", "novel: popcorn", "novel: yellow_book"]
+    assert [r[0] for r in rows] == ["Default (original demos)", "NeRF-Aug (original + augmented, mixed)",
+                                    "Oracle (original + novel-object demos, mixed)"]
+    # 5/20 + 7/20 pooled: Wilson 95% for 12/40 is [0.1807, 0.4543] (centre 0.3175, half-width 0.1368).
+    assert rows[1] == ["NeRF-Aug (original + augmented, mixed)", "12/40 = 30% [18%, 45%]",
+                       "3/20 = 15% [5%, 36%]", "3/20 = 15% [5%, 36%]"]
+    assert rows[2][1:] == ["-", "-", "-"]  # never evaluated: shown as missing, not as 0%
+
+
+def test_real_tiny_run_report_and_resume(tmp_path):
+    cfg = pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high",), objects=("yellow_book",),
+                               rows=("oracle", "default"), episodes=1, trials=1, policy_steps=5, policy_budget_s=0,
+                               threads=2)
+    res = pb.run(cfg)
+    (t,) = res["tasks"]
+    assert "error" not in t and not t["errors"], t
+    header, rows = t["table1"]
+    assert [r[0] for r in rows] == [pr.label("default", cfg), pr.label("oracle", cfg)]
+    for (key, obj), row, col in [(("default", "orange_juice"), 0, 1), (("default", "yellow_book"), 0, 2),
+                                 (("oracle/yellow_book", "yellow_book"), 1, 2)]:
+        on_disk = json.loads(next((tmp_path / "pb" / "lift_up_high" / "evals").glob(
+            f"{key.replace('/', '_')}__{obj}__n1.json")).read_text())
+        assert on_disk["seeds"] == [1_000_000]  # disjoint from the recording seeds
+        # Wilson 95% for one trial: 0/1 -> [0, 0.79], 1/1 -> [0.21, 1].
+        assert rows[row][col] == ("1/1 = 100% [21%, 100%]" if on_disk["successes"] else "0/1 = 0% [0%, 79%]")
+    assert t["pictures"]["yellow_book"]["rows"] == ["original", "oracle"]  # no NeRF-Aug / paste rows were asked for
+    for f in ("policy_bench.json", "policy_bench.md", "report.html", t["pictures"]["yellow_book"]["png"]):
+        assert (tmp_path / "pb" / f).is_file(), f
+    page = (tmp_path / "pb" / "report.html").read_text()
+    assert "<svg" in page and "Oracle (original + novel-object demos, mixed)" in page and "Table 3" in page
+    again = pb.run(cfg)  # a rerun resumes: every stage cached, the same figures
+    assert again["tasks"][0]["evals"] == t["evals"]
+    assert all(v["cached"] for v in again["timings"].values())
+    with pytest.raises(ValueError, match="other settings"):
+        pb.run(pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high",), rows=("default",), episodes=2))
+
+
+def test_augment_bench_tables_join_the_report_or_say_why_not(tmp_path):
+    good, bad = tmp_path / "good.json", tmp_path / "bad.json"
+    good.write_text(json.dumps({"tasks": [], "config": {"throughput_demos": 30}}))
+    bad.write_text("{}")
+    assert pr.fidelity_tables(None) is None
+    titles = list(pr.fidelity_tables(good))
+    assert titles and all(k.startswith("augment bench: ") for k in titles) and any("Fidelity" in k for k in titles)
+    (msg,) = pr.fidelity_tables(bad)
+    assert msg.startswith(f"augment bench: could not read {bad} (KeyError")
