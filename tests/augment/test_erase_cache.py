@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from nerfaug.augment.erase_cache import (META, VERSION, EraseCache, EraseCacheError, atomic_write, read_episode,
+from nerfaug.augment.erase_cache import (META, VERSION, EraseCache, EraseCacheError, read_episode,
                                          write_episode, write_json)
 from nerfaug.geometry.pose_chain import GraspEvent
 
@@ -49,16 +49,6 @@ def test_inconsistent_file_is_refused(tmp_path):
     write_episode(tmp_path, 0, e)
     with pytest.raises(EraseCacheError, match="disagree"):
         read_episode(tmp_path, 0)
-
-
-def test_atomic_write_leaves_nothing_on_failure(tmp_path):
-    def bad(tmp):
-        tmp.write_text("half")
-        raise RuntimeError("disk full")
-
-    with pytest.raises(RuntimeError):
-        atomic_write(tmp_path / "x.json", bad)
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_incomplete_and_foreign_caches(tmp_path):

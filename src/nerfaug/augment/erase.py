@@ -19,10 +19,10 @@ import torch
 
 import nerfaug
 from nerfaug.augment import erase_stages as S
-from nerfaug.augment.erase_cache import (FORMAT, META, VERSION, EraseCache, EraseCacheError, atomic_write,
-                                         clear_cache_dir, events_from_json, events_to_json,
+from nerfaug.augment.erase_cache import (FORMAT, META, VERSION, EraseCache, EraseCacheError, clear_cache_dir, events_from_json, events_to_json,
                                          read_episode, stage_file, write_episode, write_json)
 from nerfaug.augment.erase_config import EraseConfig
+from nerfaug.data.atomic import atomic_write
 from nerfaug.data.episodes import DatasetReader
 
 __all__ = ["EraseCache", "EraseCacheError", "EraseConfig", "run_erase", "load_original"]

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import shutil
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from nerfaug.data.atomic import atomic_write, write_json_atomic
 
 from nerfaug.geometry.pose_chain import GraspEvent
 
@@ -46,25 +47,8 @@ def stage_file(root: Path, i: int) -> Path:
     return Path(root) / "stage_masks" / f"episode_{i:06d}.npz"
 
 
-def atomic_write(final: Path, write) -> None:
-    """write(tmp) then os.replace(tmp, final); the temp file is removed on any failure (also KeyboardInterrupt)."""
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.parent / f".{final.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
-    try:
-        write(tmp)
-        if tmp.is_dir() and final.is_dir():
-            shutil.rmtree(final)  # a directory cannot be replaced over a non-empty one
-        os.replace(tmp, final)
-    except BaseException:
-        if tmp.is_dir():
-            shutil.rmtree(tmp, ignore_errors=True)
-        else:
-            tmp.unlink(missing_ok=True)
-        raise
-
-
 def write_json(path: Path, obj: dict) -> None:
-    atomic_write(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n"))
+    write_json_atomic(path, obj, allow_nan=False)
 
 
 def clear_paths(root: Path, names) -> None:

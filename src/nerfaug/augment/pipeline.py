@@ -8,7 +8,6 @@ oversubscribing them. The input dataset and the erase cache are only read.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -20,6 +19,7 @@ import nerfaug
 from nerfaug.augment import model_info
 from nerfaug.augment.config import AugmentConfig
 from nerfaug.augment.render import RenderOptions, episode_seed, render_episode
+from nerfaug.data.atomic import write_json_atomic
 from nerfaug.data.episodes import DatasetReader, DatasetWriter, Episode
 
 _W: dict = {}  # per-process state: reader, cache, model (loaded once per worker)
@@ -83,12 +83,6 @@ def _out_meta(reader: DatasetReader, cfg: AugmentConfig, model, model_path: str,
     return dataclasses.replace(reader.meta, object_name=model_info.model_name(model, model_path), extra=extra)
 
 
-def _write_json_atomic(path: Path, obj) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
-
-
 def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     """Augment every episode with one novel object; returns a summary dict."""
     state = _open_state(cfg, model_path)
@@ -123,7 +117,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
                 progress and progress.advance(task)
     skipped = [r for r in records if "skipped" in r]
     if skipped:
-        _write_json_atomic(out_root / "skipped.json", skipped)
+        write_json_atomic(out_root / "skipped.json", skipped)
     done = [r for r in records if "frames" in r]
     return {
         "object": name,

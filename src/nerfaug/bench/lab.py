@@ -8,12 +8,12 @@ Ctrl-C resumes; the record/erase/augment stages also resume inside themselves, e
 from __future__ import annotations
 
 import json
-import os
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
 from nerfaug.augment.trajectory import GraspConfig
+from nerfaug.data.atomic import write_json_atomic
 
 
 class StageClock:
@@ -31,9 +31,7 @@ class StageClock:
             self.rows[name] = {**self.rows[name], "cached": True}
         else:
             self.rows[name] = {"seconds": round(time.perf_counter() - t0, 2), "cached": bool(done)}
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.rows, indent=2))
-        os.replace(tmp, self.path)
+        write_json_atomic(self.path, self.rows)
 
 
 def record_demos(task: str, obj: str, n: int, seed: int, out: Path, cameras=("wrist",), size: int = 128) -> Path:

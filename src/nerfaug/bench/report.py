@@ -4,19 +4,14 @@ from __future__ import annotations
 
 import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from nerfaug.data.atomic import write_bytes_atomic
 
-def write_atomic(path: Path, data: bytes | str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
-    return path
+
+write_atomic = write_bytes_atomic
 
 
 def save_json(path: Path, obj) -> Path:

@@ -8,7 +8,6 @@ skips the dataset run). Writes `sim_bench.json` and `sim_bench.md` under --out.
 from __future__ import annotations
 
 import dataclasses
-import json
 import platform
 import statistics
 import tempfile
@@ -17,6 +16,8 @@ from pathlib import Path
 from typing import Annotated
 
 import tyro
+
+from nerfaug.bench import report
 
 
 @dataclasses.dataclass
@@ -181,6 +182,6 @@ def run(cfg: Annotated[SimBenchConfig, tyro.conf.OmitArgPrefixes]) -> dict:
     if res["dataset"]:
         con.print(f"dataset: {res['dataset']['episodes']} x {cfg.dataset_task} in {res['dataset']['wall_s']} s")
     cfg.out.mkdir(parents=True, exist_ok=True)
-    (cfg.out / "sim_bench.json").write_text(json.dumps(res, indent=2) + "\n")
-    (cfg.out / "sim_bench.md").write_text(_markdown(res))
+    report.save_json(cfg.out / "sim_bench.json", res)
+    report.write_atomic(cfg.out / "sim_bench.md", _markdown(res))
     return res

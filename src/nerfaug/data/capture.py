@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +27,7 @@ import numpy as np
 
 from nerfaug.data import nerfstudio as ns
 from nerfaug.data._checks import check_array, check_rigid
+from nerfaug.data.atomic import atomic_write
 from nerfaug.data.errors import CaptureError, bad
 from nerfaug.geometry.camera import Intrinsics, T_cam_opencv_to_opengl
 
@@ -299,9 +298,8 @@ def write_capture(out_dir: str | os.PathLike, capture: Capture, extra_meta: dict
         content = json.dumps(transforms_dict(capture, extra_meta), indent=2, allow_nan=False)
     except (TypeError, ValueError) as e:
         raise bad(str(out), "extra_meta", f"non-JSON content ({e})", "plain finite JSON", CaptureError) from None
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
-    try:
+
+    def write(tmp: Path) -> None:
         for sub in ("images",) + ("masks",) * (capture.masks is not None) + ("depths",) * (capture.depths is not None):
             (tmp / sub).mkdir(parents=True)
         for i in range(len(capture)):
@@ -314,12 +312,6 @@ def write_capture(out_dir: str | os.PathLike, capture: Capture, extra_meta: dict
         (tmp / TRANSFORMS_FILE).write_text(content + "\n")
         if capture.roi is not None:
             (tmp / ROI_FILE).write_text(json.dumps(capture.roi.to_dict(), indent=2) + "\n")
-        old = out.parent / f".{out.name}.{os.getpid()}-{secrets.token_hex(4)}.old"
-        if out.exists():
-            os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    atomic_write(out, write)
     return out

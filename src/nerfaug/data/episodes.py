@@ -29,7 +29,6 @@ import hashlib
 import json
 import os
 import re
-import secrets
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -39,6 +38,7 @@ import numpy as np
 
 from nerfaug.data.episode_file import frames_dataset, num_samples, open_episode, read_episode_file, write_episode_file
 from nerfaug.data._checks import check_finite
+from nerfaug.data.atomic import atomic_write
 from nerfaug.data.errors import DatasetError, bad
 from nerfaug.data.robomimic import export_robomimic
 from nerfaug.data.schema import SCHEMA_VERSION, CameraSpec, DatasetMeta, Episode, validate_episode
@@ -57,29 +57,6 @@ def episode_path(root: str | os.PathLike, index: int) -> Path:
 
 def _scan(root: Path) -> list[int]:
     return sorted(int(m.group(1)) for p in root.iterdir() if (m := _EPISODE_RE.match(p.name)) and p.is_file())
-
-
-def _fsync_dir(root: Path) -> None:
-    if os.name == "posix":  # directory fsync makes the rename itself durable; not possible on Windows
-        fd = os.open(root, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _atomic_write(final: Path, write) -> None:
-    """write(tmp_path) then fsync and os.replace onto `final`; the temp file is removed on any failure."""
-    tmp = final.parent / f".{final.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, final)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(final.parent)
 
 
 def _read_meta(root: Path) -> DatasetMeta:
@@ -133,8 +110,8 @@ class DatasetWriter:
             m = _TMP_RE.match(p.name)
             if overwrite or (m and not _pid_alive(int(m.group(1)))):
                 p.unlink(missing_ok=True)
-        _atomic_write(self.root / META_FILE,
-                      lambda tmp: tmp.write_text(json.dumps(meta.to_dict(), indent=2, allow_nan=False) + "\n"))
+        atomic_write(self.root / META_FILE,
+                     lambda tmp: tmp.write_text(json.dumps(meta.to_dict(), indent=2, allow_nan=False) + "\n"), fsync=True)
 
     @property
     def indices(self) -> list[int]:
@@ -160,7 +137,7 @@ class DatasetWriter:
         if path.exists():
             raise bad(str(path), "index", f"episode {index} already exists",
                       "a new index (skip indices in writer.indices to resume)")
-        _atomic_write(path, lambda tmp: write_episode_file(tmp, episode, self.meta))
+        atomic_write(path, lambda tmp: write_episode_file(tmp, episode, self.meta), fsync=True)
         return index
 
 

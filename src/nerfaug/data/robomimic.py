@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import h5py
 import numpy as np
 
+from nerfaug.data.atomic import atomic_write
 from nerfaug.data.episode_file import write_demo
 from nerfaug.geometry.se3 import R_to_quat_wxyz, quat_wxyz_to_xyzw
 
@@ -26,11 +27,9 @@ if TYPE_CHECKING:
 
 def export_robomimic(reader: "DatasetReader", path: str | os.PathLike) -> Path:
     """Write every episode of `reader` into one robomimic-style HDF5 at `path` (atomic); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
     meta = reader.meta
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             data = f.create_group("data")
             total = 0
@@ -49,8 +48,5 @@ def export_robomimic(reader: "DatasetReader", path: str | os.PathLike) -> Path:
             data.attrs["total"] = total
             # type 2 = robomimic's EnvType.GYM_TYPE, the generic one (as Isaac Lab's exporter does).
             data.attrs["env_args"] = json.dumps({"env_name": meta.task, "type": 2, "env_kwargs": meta.to_dict()})
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+
+    return atomic_write(path, write)

@@ -157,7 +157,9 @@ def evaluate(args: Annotated[EvalArgs, tyro.conf.OmitArgPrefixes]) -> dict:
     summary = {k: round(res[k], 4) for k in ("psnr_rgba", "ssim", "iou", "psnr_masked", "render_fps")}
     print(json.dumps({"frames": len(frames), **summary}))
     if args.out is not None:
-        Path(args.out).write_text(json.dumps(res, indent=2))
+        from nerfaug.data.atomic import write_json_atomic
+
+        write_json_atomic(args.out, res)
     return res
 
 

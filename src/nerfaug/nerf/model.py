@@ -17,6 +17,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from nerfaug.data.atomic import atomic_write, write_json_atomic
 from nerfaug.geometry.camera import Intrinsics, rays_cam
 from nerfaug.geometry.se3 import validate_T
 from nerfaug.nerf.field import FieldSpec, TriPlaneField
@@ -87,8 +88,10 @@ class ObjectModel(nn.Module):
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        save_file(tensors, str(path / "model.safetensors"), metadata={"schema": SCHEMA})
-        (path / "config.json").write_text(json.dumps(self.config_dict(), indent=2))
+        # Each file atomically, config.json last: it is what marks a model as complete.
+        atomic_write(path / "model.safetensors", lambda tmp: save_file(tensors, str(tmp), metadata={"schema": SCHEMA}),
+                     fsync=True, mode=0o644)
+        write_json_atomic(path / "config.json", self.config_dict())
         return path
 
     @staticmethod

@@ -8,6 +8,8 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from nerfaug.data.atomic import atomic_write, write_json_atomic
+
 
 def _opt_tensors(opt: torch.optim.Optimizer, prefix: str) -> tuple[dict, dict]:
     sd = opt.state_dict()
@@ -42,12 +44,10 @@ def save_state(tr, state_dir: Path, capture_hash: str) -> None:
         t, pose_meta = _opt_tensors(tr.pose_opt, "pose_opt")
         tensors.update(t)
     tensors["rng"] = tr.gen.get_state()
-    tmp = state_dir / "state.safetensors.tmp"
-    save_file(tensors, str(tmp))
-    tmp.replace(state_dir / "state.safetensors")
+    atomic_write(state_dir / "state.safetensors", lambda tmp: save_file(tensors, str(tmp)))
     meta = {"capture_hash": capture_hash, "config": tr.cfg.to_dict(), "step": tr.step_i, "elapsed": tr.elapsed,
             "n_rays": tr.n_rays, "psnr_ema": tr.psnr_ema, "opt": opt_meta, "pose_opt": pose_meta}
-    (state_dir / "state.json").write_text(json.dumps(meta))
+    write_json_atomic(state_dir / "state.json", meta)
 
 
 _BUDGET_KEYS = ("steps", "seconds", "save_every", "progress", "device")

@@ -17,13 +17,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import secrets
 from pathlib import Path
 
 import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
+from nerfaug.data.atomic import atomic_write
 from nerfaug.policy.config import PolicyConfig
 from nerfaug.policy.model import BCPolicy, PolicySpec
 
@@ -33,19 +33,6 @@ CONFIG, WEIGHTS, TRAIN_STATE = "config.json", "model.safetensors", "train_state.
 
 class CheckpointError(ValueError):
     """A policy checkpoint is missing, torn or from an incompatible version."""
-
-
-def _atomic(final: Path, write) -> None:
-    tmp = final.parent / f".{final.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)  # safetensors creates files owner-only; checkpoints are meant to be shared
-        os.replace(tmp, final)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _sha256(path: Path) -> str:
@@ -150,3 +137,8 @@ def load_train_state(root: str | os.PathLike, optimizer: torch.optim.Optimizer,
     if rng is not None and "rng/sampler" in tensors:
         rng.set_state(tensors["rng/sampler"])
     return int(md["step"])
+
+
+def _atomic(final: Path, write) -> None:
+    # safetensors creates files owner-only; checkpoints are meant to be shared
+    atomic_write(final, write, fsync=True, mode=0o644)

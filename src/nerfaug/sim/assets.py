@@ -47,10 +47,16 @@ def cache_dir() -> Path:
 def _write_png_atomic(path: Path, img: np.ndarray) -> None:
     import cv2
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    if not cv2.imwrite(str(tmp), cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if img.ndim == 3 else img):
-        raise AssetError(f"could not write the texture cache file {tmp}; set NERFAUG_CACHE to a writable folder")
-    os.replace(tmp, path)
+    from nerfaug.data.atomic import write_bytes_atomic
+
+    ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if img.ndim == 3 else img)
+    try:
+        if not ok:
+            raise OSError("PNG encoding failed")
+        write_bytes_atomic(path, png.tobytes())
+    except OSError as e:
+        raise AssetError(f"could not write the texture cache file {path} ({e}); set NERFAUG_CACHE to a writable "
+                         "folder") from None
 
 
 def texture_path(src: str | Path) -> str:
@@ -146,12 +152,15 @@ def read_msh(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 
 
 def write_msh(path: Path, v: np.ndarray, n: np.ndarray, tc: np.ndarray, faces: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        np.array([len(v), len(n), len(tc), len(faces)], dtype=np.int32).tofile(f)
-        for a, dt in ((v, np.float32), (n, np.float32), (tc, np.float32), (faces, np.int32)):
-            np.asarray(a, dt).tofile(f)
-    os.replace(tmp, path)
+    from nerfaug.data.atomic import atomic_write
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.array([len(v), len(n), len(tc), len(faces)], dtype=np.int32).tofile(f)
+            for a, dt in ((v, np.float32), (n, np.float32), (tc, np.float32), (faces, np.int32)):
+                np.asarray(a, dt).tofile(f)
+
+    atomic_write(path, write)
 
 
 def cluster_decimate(v: np.ndarray, n: np.ndarray, tc: np.ndarray, faces: np.ndarray, cell: float,
