@@ -101,14 +101,15 @@ def policy_done(out: Path) -> bool:
 
 
 def evaluate_policy(policy: Path, task: str, obj: str, trials: int, out_json: Path, device: str = "cpu",
-                    seed_offset: int = 0) -> dict:
+                    seed_offset: int = 0, threads: int = 0) -> dict:
     """Success over `trials` evaluation seeds (disjoint from recording seeds), cached as JSON."""
     if out_json.is_file():
         return json.loads(out_json.read_text())
     from nerfaug.policy.commands import EvalConfig, run_eval
 
+    out_json.parent.mkdir(parents=True, exist_ok=True)
     return run_eval(EvalConfig(policy=policy, task=task, object=obj, trials=trials, device=device,
-                               seed_offset=seed_offset, output=out_json))
+                               seed_offset=seed_offset, threads=threads, output=out_json))
 
 
 def grasp_config_for(task: str) -> GraspConfig:

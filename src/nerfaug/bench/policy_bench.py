@@ -85,7 +85,9 @@ class PolicyBenchConfig:
     device: str = "cpu"
     """Torch device (cpu or cuda)."""
     threads: int = 0
-    """Torch CPU threads for training and evaluation (0: all cores)."""
+    """Torch CPU threads for training and evaluation (0: all cores; split between --eval-workers)."""
+    eval_workers: int = 2
+    """Evaluations run in this many processes at once (0: one per CPU core)."""
     seed: int = 0
     """First recording seed (original and Oracle demos share it: the same initial scenes)."""
     quick: bool = False
@@ -114,6 +116,7 @@ class PolicyBenchConfig:
                   ("nerf_steps", self.nerf_steps >= 1, ">= 1"), ("policy_steps", self.policy_steps >= 1, ">= 1"),
                   ("policy_budget_s", self.policy_budget_s >= 0, ">= 0 (0 = none)"),
                   ("color_jitter", 0 < self.color_jitter <= 1, "in (0, 1]"), ("threads", self.threads >= 0, ">= 0"),
+                  ("eval_workers", self.eval_workers >= 0, ">= 0 (0 = one per core)"),
                   ("strip_frames", self.strip_frames >= 1, ">= 1")]
         for name, ok, want in checks:
             if not ok:
@@ -222,20 +225,46 @@ def _summary(r: dict) -> dict:
 
 
 def _evaluate_all(cfg, clock, task, d: Path, policies: dict, novel: list[str], errors: dict) -> dict:
-    """{policy key: {object: summary}}; the eval JSON's name carries the trial count, so a new --trials re-runs."""
-    evals = {}
+    """{policy key: {object: summary}}; the eval JSON's name carries the trial count, so a new --trials re-runs.
+    The evaluations still missing run in --eval-workers processes (each trial is single-threaded MuJoCo rendering
+    and a small policy, so two processes use two cores)."""
+    jobs = []
     for key, path in policies.items():
         own = [task.original] * cfg.per_novel_original + [key.split("/", 1)[-1]]
-        objs = [task.original, *novel] if "/" not in key else own
-        for obj in objs:
-            js = d / "evals" / f"{key.replace('/', '_')}__{obj}__n{cfg.trials}.json"
-            js.parent.mkdir(parents=True, exist_ok=True)
-            with clock.stage(f"{task.name}: eval {key} on {obj}", js.is_file()):
-                r = _try(errors, f"eval {key} on {obj}",
-                         lambda: lab.evaluate_policy(path, task.name, obj, cfg.trials, js, cfg.device))
-            if r is not None:
-                evals.setdefault(key, {})[obj] = _summary(r)
+        for obj in ([task.original, *novel] if "/" not in key else own):
+            jobs.append((key, obj, path, d / "evals" / f"{key.replace('/', '_')}__{obj}__n{cfg.trials}.json"))
+    todo = [j for j in jobs if not j[3].is_file()]
+    with clock.stage(f"{task.name}: evaluations", not todo):
+        _run_evals(cfg, task.name, todo, errors)
+    evals = {}
+    for key, obj, _, js in jobs:
+        if js.is_file():
+            evals.setdefault(key, {})[obj] = _summary(json.loads(js.read_text()))
     return evals
+
+
+def _eval_job(policy: Path, task: str, obj: str, trials: int, js: Path, device: str, threads: int) -> None:
+    lab.evaluate_policy(policy, task, obj, trials, js, device, threads=threads)
+
+
+def _run_evals(cfg, task: str, todo: list, errors: dict) -> None:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    workers = min(cfg.eval_workers or os.cpu_count() or 1, max(len(todo), 1))
+    threads = max(1, (cfg.threads or os.cpu_count() or 1) // workers)
+    args = [(path, task, obj, cfg.trials, js, cfg.device, threads) for _, obj, path, js in todo]
+    if workers <= 1:
+        for (key, obj, *_), a in zip(todo, args):
+            _try(errors, f"eval {key} on {obj}", lambda: _eval_job(*a))
+        return
+    for _, _, _, js in todo:
+        js.parent.mkdir(parents=True, exist_ok=True)
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:  # spawn: MuJoCo/GL and torch
+        futures = {pool.submit(_eval_job, *a): j for j, a in zip(todo, args)}
+        for f in as_completed(futures):
+            key, obj = futures[f][:2]
+            _try(errors, f"eval {key} on {obj}", f.result)
 
 
 def _run_task(cfg, clock, task_name: str) -> dict:

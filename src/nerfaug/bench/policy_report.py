@@ -72,7 +72,7 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     for t in (t for t in res["tasks"] if "error" not in t):
         n, o0 = t["task"], t["original"]
         t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), _s(tm, f"NeRF {o0}"), _s(tm, f"{n}: erase"),
-                   _s(tm, f"{n}: train default"), _s(tm, f"{n}: train colour"), _sum(tm, f"{n}: eval "),
+                   _s(tm, f"{n}: train default"), _s(tm, f"{n}: train colour"), _sum(tm, f"{n}: eval"),
                    _sum(tm, f"{n}: ")])
         for o in t["novel"]:
             t2.append([n, o, _s(tm, f"capture {o}"), _s(tm, f"NeRF {o}"), _s(tm, f"{n}: augment {o}"),

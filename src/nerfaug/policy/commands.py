@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -48,6 +47,7 @@ def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
     """Load the checkpoint, run cfg.trials trials in the lab, print and save the success rate with its 95% CI."""
     import torch
 
+    from nerfaug.data.atomic import write_json_atomic
     from nerfaug.policy.checkpoint import load_policy, read_config
 
     if cfg.threads:
@@ -61,9 +61,7 @@ def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
     print(f"{cfg.task} / {cfg.object or 'original object'}: success {result['successes']}/{result['trials']} = "
           f"{result['success_rate']:.0%} (95% Wilson CI {lo:.0%}-{hi:.0%})")
     out = cfg.output or cfg.policy / f"eval_{cfg.task}_{cfg.object or 'original'}.json"
-    tmp = out.with_name(out.name + ".tmp")  # atomic: a crash leaves the old result or the new one
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(out)
+    write_json_atomic(out, result)  # a crash leaves the old result or the new one
     return result
 
 
