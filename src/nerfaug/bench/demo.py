@@ -46,6 +46,8 @@ class DemoConfig:
     """Torch device (cpu or cuda)."""
     threads: int = 0
     """Torch threads for policy training (0: torch's default)."""
+    eval_workers: int = 2
+    """Evaluations run in this many processes at once (0: one per CPU core)."""
 
     def __post_init__(self) -> None:
         from nerfaug.sim.tasks import get_task
@@ -57,8 +59,8 @@ class DemoConfig:
         if self.quick:
             self.episodes, self.trials = min(self.episodes, 3), min(self.trials, 2)
             self.nerf_seconds, self.policy_steps, self.policy_budget_s = 12.0, 60, 30.0
-        if self.episodes < 1 or self.trials < 1:
-            raise ValueError("demo: --episodes and --trials must be >= 1")
+        if self.episodes < 1 or self.trials < 1 or self.eval_workers < 0:
+            raise ValueError("demo: --episodes and --trials must be >= 1, --eval-workers >= 0")
 
 
 def _strip(demos: Path, aug: Path, cam: str, n: int = 6) -> np.ndarray:
@@ -100,12 +102,16 @@ def run_demo(cfg: DemoConfig) -> dict:
     with clock.stage("train NeRF-Aug policy", (p["policy_nerfaug"] / "config.json").is_file()):
         lab.train_policy([p["demos"], aug], p["policy_nerfaug"], cfg.policy_steps, cfg.policy_budget_s,
                          cfg.image_size, cfg.device, threads=cfg.threads)
-    results = {}
-    for name in ("default", "nerfaug"):
-        for role, obj in (("original", task.original), ("novel", cfg.novel)):
-            js = out / f"eval_{name}_{obj}.json"
-            with clock.stage(f"evaluate {name} on {obj}", js.is_file()):
-                results[(name, role)] = lab.evaluate_policy(p[f"policy_{name}"], cfg.task, obj, cfg.trials, js, cfg.device)
+    cells = [(name, role, obj) for name in ("default", "nerfaug")
+             for role, obj in (("original", task.original), ("novel", cfg.novel))]
+    jobs = [(p[f"policy_{name}"], cfg.task, obj, cfg.trials, out / f"eval_{name}_{obj}.json") for name, _, obj in cells]
+    with clock.stage(f"evaluate both policies on both objects ({cfg.eval_workers} processes)",
+                     all(j[-1].is_file() for j in jobs)):
+        evals = lab.evaluate_many(jobs, cfg.device, cfg.eval_workers, cfg.threads)
+    for r in evals:
+        if isinstance(r, Exception):
+            raise r
+    results = {(name, role): r for (name, role, _), r in zip(cells, evals)}
     return _write_report(cfg, task, out, clock, results, aug)
 
 

@@ -8,6 +8,7 @@ Ctrl-C resumes; the record/erase/augment stages also resume inside themselves, e
 from __future__ import annotations
 
 import json
+import os
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -110,6 +111,35 @@ def evaluate_policy(policy: Path, task: str, obj: str, trials: int, out_json: Pa
     out_json.parent.mkdir(parents=True, exist_ok=True)
     return run_eval(EvalConfig(policy=policy, task=task, object=obj, trials=trials, device=device,
                                seed_offset=seed_offset, threads=threads, output=out_json))
+
+
+def _eval_job(policy: Path, task: str, obj: str, trials: int, out_json: Path, device: str, threads: int) -> dict:
+    return evaluate_policy(policy, task, obj, trials, out_json, device, threads=threads)
+
+
+def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "cpu", workers: int = 2,
+                  threads: int = 0) -> list[dict | Exception]:
+    """evaluate_policy for each (policy, task, object, trials, out_json), `workers` at a time in spawned processes
+    (a trial is single-threaded MuJoCo rendering plus a small policy: two processes use two cores). Returns each
+    job's result, or the exception it raised, in order; finished JSON files are not rerun."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    cores = os.cpu_count() or 1
+    workers = min(workers or cores, max(len(jobs), 1))
+    per = max(1, (threads or cores) // workers)
+    args = [(*j, device, per) for j in jobs]
+    if workers <= 1:
+        out = []
+        for a in args:
+            try:
+                out.append(_eval_job(*a))
+            except Exception as e:  # noqa: BLE001 - the caller reports it per job
+                out.append(e)
+        return out
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:  # spawn: GL contexts, torch
+        futures = [pool.submit(_eval_job, *a) for a in args]
+        return [f.exception() or f.result() for f in futures]
 
 
 def grasp_config_for(task: str) -> GraspConfig:

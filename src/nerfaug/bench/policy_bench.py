@@ -243,28 +243,11 @@ def _evaluate_all(cfg, clock, task, d: Path, policies: dict, novel: list[str], e
     return evals
 
 
-def _eval_job(policy: Path, task: str, obj: str, trials: int, js: Path, device: str, threads: int) -> None:
-    lab.evaluate_policy(policy, task, obj, trials, js, device, threads=threads)
-
-
 def _run_evals(cfg, task: str, todo: list, errors: dict) -> None:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
-
-    workers = min(cfg.eval_workers or os.cpu_count() or 1, max(len(todo), 1))
-    threads = max(1, (cfg.threads or os.cpu_count() or 1) // workers)
-    args = [(path, task, obj, cfg.trials, js, cfg.device, threads) for _, obj, path, js in todo]
-    if workers <= 1:
-        for (key, obj, *_), a in zip(todo, args):
-            _try(errors, f"eval {key} on {obj}", lambda: _eval_job(*a))
-        return
-    for _, _, _, js in todo:
-        js.parent.mkdir(parents=True, exist_ok=True)
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:  # spawn: MuJoCo/GL and torch
-        futures = {pool.submit(_eval_job, *a): j for j, a in zip(todo, args)}
-        for f in as_completed(futures):
-            key, obj = futures[f][:2]
-            _try(errors, f"eval {key} on {obj}", f.result)
+    jobs = [(path, task, obj, cfg.trials, js) for _, obj, path, js in todo]
+    for (key, obj, *_), r in zip(todo, lab.evaluate_many(jobs, cfg.device, cfg.eval_workers, cfg.threads)):
+        if isinstance(r, Exception):
+            errors[f"eval {key} on {obj}"] = f"{type(r).__name__}: {r}"
 
 
 def _run_task(cfg, clock, task_name: str) -> dict:
