@@ -317,7 +317,7 @@ def pose_summary(tr: _Trainer) -> dict:
     if tr.pose_opt is None:
         return {"enabled": False}
     return {"enabled": True, "mean_translation_m": float(xi[:, :3].norm(dim=1).mean()),
-            "mean_rotation_deg": float(np.degrees(xi[:, 3:].norm(dim=1).mean())),
+            "mean_rotation_deg": math.degrees(float(xi[:, 3:].norm(dim=1).mean())),
             "xi_camera_frame": [[round(float(v), 7) for v in row] for row in xi]}
 
 
