@@ -7,12 +7,6 @@ missing optional extra only breaks its own group.
 
 from __future__ import annotations
 
-import os
-
-# Before torch loads: busy-waiting OpenMP threads steal the few cores from each other and from worker
-# processes (measured 1-2.3 s vs 0.4 s per NeRF step on 2 shared cores).
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import importlib
 import importlib.util
 import sys

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 
 import torch
@@ -21,6 +21,7 @@ from nerfaug.augment.config import AugmentConfig
 from nerfaug.augment.render import RenderOptions, episode_seed, render_episode
 from nerfaug.data.atomic import write_json_atomic
 from nerfaug.data.episodes import DatasetReader, DatasetWriter, Episode
+from nerfaug.workers import spawn_pool
 
 _W: dict = {}  # per-process state: reader, cache, model (loaded once per worker)
 
@@ -108,9 +109,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
             progress and progress.advance(task)
     else:
         threads = cfg.torch_threads or max(1, (os.cpu_count() or 1) // workers)
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(workers, mp.get_context("spawn"), _init_worker, (cfg, model_path, threads)) as pool:
+        with spawn_pool(workers, _init_worker, (cfg, model_path, threads)) as pool:
             futs = [pool.submit(augment_one, i, str(out_root), meta, opts, cfg, name) for i in todo]
             for f in as_completed(futs):
                 records.append(f.result())

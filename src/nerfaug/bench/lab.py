@@ -122,8 +122,7 @@ def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "c
     """evaluate_policy for each (policy, task, object, trials, out_json), `workers` at a time in spawned processes
     (a trial is single-threaded MuJoCo rendering plus a small policy: two processes use two cores). Returns each
     job's result, or the exception it raised, in order; finished JSON files are not rerun."""
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
+    from nerfaug.workers import spawn_pool
 
     cores = os.cpu_count() or 1
     workers = min(workers or cores, max(len(jobs), 1))
@@ -137,7 +136,7 @@ def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "c
             except Exception as e:  # noqa: BLE001 - the caller reports it per job
                 out.append(e)
         return out
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:  # spawn: GL contexts, torch
+    with spawn_pool(workers) as pool:
         futures = [pool.submit(_eval_job, *a) for a in args]
         return [f.exception() or f.result() for f in futures]
 
