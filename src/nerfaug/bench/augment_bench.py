@@ -99,29 +99,12 @@ class AugmentBenchConfig:
             self.fast_erase = True
 
     def novel_for(self, task: str) -> list[str]:
-        from nerfaug.sim.tasks import get_task
-
-        t = get_task(task)
-        picked = [o.split(":", 1)[-1] for o in self.objects if ":" not in o or o.split(":", 1)[0] == task]
-        picked = picked or (list(t.novel[:1]) if self.quick else list(t.novel))
-        bad = [o for o in picked if o == t.original]
-        if bad:
-            raise ValueError(f"bench augment: {task}: the novel object must differ from the original {t.original!r}")
-        return list(dict.fromkeys(picked))
+        return lab.novel_objects(task, self.objects, self.quick, "bench augment")
 
 
 # ---------------------------------------------------------------------------------------------- stages
 def _n_episodes(path: Path) -> int:
     return len(list(Path(path).glob("episode_*.hdf5"))) if Path(path).is_dir() else 0
-
-
-def _object_model(cfg, clock, obj: str) -> tuple[Path, Path]:
-    cap, mdl = cfg.out / "objects" / "captures" / obj, cfg.out / "objects" / "models" / obj
-    with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
-        lab.capture_object(obj, cap, cfg.views, 128)
-    with clock.stage(f"NeRF {obj}", (mdl / "config.json").is_file()):
-        lab.train_model(cap, mdl, 0.0 if cfg.nerf_steps else cfg.nerf_seconds, cfg.device, cfg.nerf_steps or 2000)
-    return cap, mdl
 
 
 def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
@@ -136,7 +119,7 @@ def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
 
     noise = {} if cfg.pose_noise else {"noise_t_m": 0.0, "noise_r_deg": 0.0}
     out = task_dir / ("augmented_noise" if cfg.pose_noise else "augmented")
-    old = out / Path(model).name / "meta.json"  # the model is named by its directory (see _object_model)
+    old = out / Path(model).name / "meta.json"  # the model is named by its directory (see lab.object_model)
     if old.is_file():  # this bench's own derived data: rebuild it when the erase cache or the model changed
         prov = json.loads(old.read_text()).get("extra", {}).get("provenance", {})
         if (prov.get("erase_cache_key"), prov.get("object_model_hash")) != \
@@ -312,7 +295,8 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
     static, novel = task.swap_role == "static", cfg.novel_for(task_name)
     with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
         lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras)
-    models = {o: _object_model(cfg, clock, o) for o in [task.original, *novel]}
+    seconds, steps = (0.0, cfg.nerf_steps) if cfg.nerf_steps else (cfg.nerf_seconds, 2000)
+    models = {o: lab.object_model(cfg.out, clock, o, cfg.views, seconds, steps, cfg.device) for o in [task.original, *novel]}
     erase_t = _erase(cfg, clock, d, models[task.original][1], static, task_name)
     with clock.stage(f"{task_name}: ground truth", False):
         _groundtruth(cfg, d, novel)

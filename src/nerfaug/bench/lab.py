@@ -62,6 +62,31 @@ def train_model(capture_dir: Path, out: Path, seconds: float, device: str = "cpu
     return out
 
 
+def novel_objects(task: str, objects, quick: bool, who: str) -> list[str]:
+    """The novel objects a benchmark runs on `task`: filters NAME (every task) or TASK:NAME (that task only),
+    else the task's own novel objects (only the first with `quick`); the original is refused."""
+    from nerfaug.sim.tasks import get_task
+
+    t = get_task(task)
+    picked = [o.split(":", 1)[-1] for o in objects if ":" not in o or o.split(":", 1)[0] == task]
+    picked = list(dict.fromkeys(picked or (t.novel[:1] if quick else t.novel)))
+    if t.original in picked:
+        raise ValueError(f"{who}: {task}: a novel object must differ from the original {t.original!r}")
+    return picked
+
+
+def object_model(out: Path, clock: StageClock, obj: str, views: int, seconds: float, steps: int,
+                 device: str = "cpu") -> tuple[Path, Path]:
+    """Capture and learn `obj` once under out/objects (cached): (capture dir, model dir). The model is named by
+    its folder, which is what augment names its output after."""
+    cap, mdl = out / "objects" / "captures" / obj, out / "objects" / "models" / obj
+    with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
+        capture_object(obj, cap, views, 128)
+    with clock.stage(f"NeRF {obj}", (mdl / "config.json").is_file()):
+        train_model(cap, mdl, seconds, device, steps)
+    return cap, mdl
+
+
 def erase(demos: Path, original_model: Path, out: Path, never_grasped: bool, quick: bool = False,
           device: str = "cpu") -> Path:
     from nerfaug.augment.erase import run_erase

@@ -138,14 +138,7 @@ class PolicyBenchConfig:
         self.fast_erase = True
 
     def novel_for(self, task: str) -> list[str]:
-        from nerfaug.sim.tasks import get_task
-
-        t = get_task(task)
-        picked = [o.split(":", 1)[-1] for o in self.objects if ":" not in o or o.split(":", 1)[0] == task]
-        picked = list(dict.fromkeys(picked or (t.novel[:1] if self.quick else t.novel)))
-        if t.original in picked:
-            raise ValueError(f"bench policy: {task}: a novel object must differ from the original {t.original!r}")
-        return picked
+        return lab.novel_objects(task, self.objects, self.quick, "bench policy")
 
 
 # ---------------------------------------------------------------------------------------------- stages
@@ -157,16 +150,6 @@ def _augmented_complete(path: Path, n: int) -> bool:
     """The augment stage leaves out episodes without a detected grasp (listed in skipped.json)."""
     skipped = json.loads((path / "skipped.json").read_text()) if (path / "skipped.json").is_file() else []
     return (path / "meta.json").is_file() and _n_episodes(path) + len(skipped) >= n
-
-
-def _object_model(cfg, clock, obj: str) -> tuple[Path, Path]:
-    # Shared by every task; the model is named by its folder (augment names its output after it).
-    cap, mdl = cfg.out / "objects" / "captures" / obj, cfg.out / "objects" / "models" / obj
-    with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
-        lab.capture_object(obj, cap, cfg.views, 128)
-    with clock.stage(f"NeRF {obj}", (mdl / "config.json").is_file()):
-        lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device, cfg.nerf_steps)
-    return cap, mdl
 
 
 def _try(errors: dict, key: str, fn):
@@ -258,7 +241,8 @@ def _run_task(cfg, clock, task_name: str) -> dict:
         lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos")
     models = {}
     if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
-        models = {o: _object_model(cfg, clock, o) for o in [task.original, *novel]}
+        models = {o: lab.object_model(cfg.out, clock, o, cfg.views, cfg.nerf_seconds, cfg.nerf_steps, cfg.device)
+                  for o in [task.original, *novel]}
         meta = d / "erase" / "erase.json"
         done = meta.is_file() and json.loads(meta.read_text()).get("complete")
         with clock.stage(f"{task_name}: erase", bool(done)):
