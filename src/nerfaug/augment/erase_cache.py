@@ -30,7 +30,7 @@ from nerfaug.data.atomic import atomic_write, write_json_atomic
 from nerfaug.geometry.pose_chain import GraspEvent
 
 FORMAT = "nerfaug-erase-cache"
-VERSION = 2  # 2: exposure_gain per camera
+VERSION = 3  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored in object_free
 META = "erase.json"
 _OURS = (META, "stage_masks", "gripper.npz", "background", "episodes")
 

@@ -95,6 +95,13 @@ class EraseConfig:
     """Largest side of the background box in x and y (metres)."""
     bg_frame_stride: int = 2
     """Every n-th frame of each episode trains the background NeRF."""
+    restore_fingers: bool = True
+    """Wrist cameras: where the original object hid the fingers, draw them back (the fingers' view at a wider
+    opening, moved along the gripper's closing axis y; `segment.fingers`) instead of the background NeRF's table:
+    behind a narrower novel object they show, as in the world."""
+    finger_plane_offset_m: float = 0.0
+    """Depth of the fingers for --restore-fingers: their pixels are taken to lie on the planes y = +-(opening / 2
+    + this), the pads' inner faces at 0 (the gripper frame's origin must be the tool centre point)."""
     harmonise: bool = True
     """Carry the frame's shading at the hole's border (a moving shadow, exposure) into the rendered fill."""
     static_plate: bool = False

@@ -20,6 +20,7 @@ from nerfaug.inpaint.harmonise import harmonise
 from nerfaug.inpaint.opencv_fill import fill_opencv
 from nerfaug.inpaint.plate import estimate_plate
 from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
+from nerfaug.segment.fingers import hidden_fingers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
 from nerfaug.segment.object_masks import masks_from_model
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
@@ -87,8 +88,7 @@ def fit_occluders(meta, samples: dict, cfg) -> dict:
         if cam.mount == "wrist":
             world = (cam.intrinsics, s["T_world_cam"], meta.support_z)
             out[cam.name] = estimate_gripper_model(s["frames"], s["opening"], cfg.gripper_options(),
-                                                   objects=s["mask"], rng_seed=cfg.seed,
-                                                   world=world)
+                                                   objects=s["mask"], rng_seed=cfg.seed, world=world)
         else:
             frames = np.concatenate(s["frames"])
             obj = np.concatenate(s["mask"]) > 0
@@ -173,6 +173,10 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
                 fill = np.stack([harmonise(f, r, h, k) for f, r, h, k in zip(frames, fill, hole, known)])
         else:
             fill = np.stack([fill_opencv(f, m, cfg.fill) for f, m in zip(frames, (w > 0).astype(np.uint8))])
+        if cam.mount == "wrist" and cfg.restore_fingers:
+            fingers, colour = hidden_fingers(occluders[cam.name], ep.gripper_opening, cam.intrinsics, cam.T_gripper_cam,
+                                            cfg.finger_plane_offset_m)
+            fill = np.where(fingers[..., None], colour, fill)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask
@@ -194,8 +198,8 @@ def occluders_from_arrays(d, meta) -> dict:
     out = {}
     for cam in meta.cameras:
         if cam.mount == "wrist":
-            out[cam.name] = GripperModel.from_arrays({"edges": d[f"{cam.name}/gripper_edges"],
-                                                      "masks": d[f"{cam.name}/gripper_masks"]})
+            pre = f"{cam.name}/gripper_"
+            out[cam.name] = GripperModel.from_arrays({k[len(pre):]: d[k] for k in d if k.startswith(pre)})
         else:
             out[cam.name] = (d[f"{cam.name}/plate"], d[f"{cam.name}/plate_valid"].astype(bool))
     return out

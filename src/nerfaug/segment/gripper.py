@@ -54,22 +54,40 @@ class GripperMaskConfig:
 
 @dataclasses.dataclass
 class GripperModel:
-    """Finger masks per opening bin: `edges` [K + 1] metres, `masks` bool [K, H, W]."""
+    """Finger masks per opening bin: `edges` [K + 1] metres, `masks` bool [K, H, W] (the visible gripper).
+
+    For putting back the fingers a held object hid (`segment.fingers`): `hidden` bool [K, H, W] (pixels the
+    object covers in most of a bin's frames: unknown), `medians` uint8 [K, H, W, 3] (per-bin median colours),
+    `bin_opening` [K] metres (median opening per bin).
+    """
 
     edges: np.ndarray
     masks: np.ndarray
+    hidden: np.ndarray | None = None
+    medians: np.ndarray | None = None
+    bin_opening: np.ndarray | None = None
 
     def masks_for(self, opening: np.ndarray) -> np.ndarray:
         """gripper opening [T] metres -> uint8 [T, H, W] {0, 255}, the mask of each frame's bin."""
-        k = np.clip(np.searchsorted(self.edges[1:-1], np.asarray(opening), side="right"), 0, len(self.masks) - 1)
-        return self.masks[k].astype(np.uint8) * 255
+        return self.masks[self.bin_of(opening)].astype(np.uint8) * 255
+
+    def bin_of(self, opening: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(self.edges[1:-1], np.asarray(opening), side="right"), 0, len(self.masks) - 1)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"edges": self.edges.astype(np.float64), "masks": self.masks.astype(np.uint8)}
+        out = {"edges": self.edges.astype(np.float64), "masks": self.masks.astype(np.uint8)}
+        if self.medians is not None:
+            out.update(hidden=self.hidden.astype(np.uint8), medians=self.medians.astype(np.uint8),
+                       bin_opening=np.asarray(self.bin_opening, np.float64))
+        return out
 
     @staticmethod
     def from_arrays(d: dict) -> "GripperModel":
-        return GripperModel(np.asarray(d["edges"], np.float64), np.asarray(d["masks"]).astype(bool))
+        gm = GripperModel(np.asarray(d["edges"], np.float64), np.asarray(d["masks"]).astype(bool))
+        if "medians" in d:
+            gm.hidden, gm.medians = np.asarray(d["hidden"]).astype(bool), np.asarray(d["medians"], np.uint8)
+            gm.bin_opening = np.asarray(d["bin_opening"], np.float64)
+        return gm
 
 
 def _bin_edges(opening: np.ndarray, cfg: GripperMaskConfig) -> np.ndarray:
@@ -231,7 +249,9 @@ def estimate_gripper_model(
             if j != k and ambiguous[k].any():
                 same = np.abs(medians[k] - medians[j]).max(axis=-1) <= cfg.change_threshold * 255
                 out[k] |= ambiguous[k] & ~ambiguous[j] & masks[j] & same
-    return GripperModel(edges, np.stack(out))
+    bin_opening = np.array([np.median(opening[bins == k]) for k in range(len(out))])
+    return GripperModel(edges, np.stack(out), np.stack(ambiguous) & ~np.stack(out),
+                        np.stack(medians).clip(0, 255).astype(np.uint8), bin_opening)
 
 
 def robot_masks(frames: np.ndarray, plate: np.ndarray, valid: np.ndarray, change_threshold: float,

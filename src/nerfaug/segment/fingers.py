@@ -1,0 +1,78 @@
+"""The finger pixels a held object hid, predicted from a view in which they were visible.
+
+A parallel-jaw gripper's fingers slide along the gripper frame's closing axis (nerfaug's convention: origin at the
+tool centre point between the pads, +y the closing axis, +z the approach direction; `sim.gripper`). A wrist camera
+is rigid on the gripper (`T_gripper_cam`), so the view of a finger at opening w is its view at a reference opening
+w_ref moved by +-(w - w_ref) / 2 along y. The move's image shift depends on depth; each pixel's depth is taken
+where its ray meets the plane y = +-(w / 2 + offset) (offset 0: the pads' inner faces). One backward map per
+opening, so `cv2.remap` draws the reference view's gripper at any opening.
+
+Erase uses it: where the original object hid the fingers, they are put back into the object-free frames (they
+are there behind any narrower novel object, as in the lab's ground truth), instead of the background NeRF's table.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from nerfaug.geometry.camera import project, rays_world
+
+
+def finger_map(intr, T_gripper_cam: np.ndarray, opening: float, ref_opening: float, offset: float = 0.0,
+               reach_m: float = 0.08) -> tuple[np.ndarray, np.ndarray]:
+    """Backward map from the view at `opening` to the view at `ref_opening` (metres): for each pixel, where the
+    finger point it would show was seen at the reference opening. -> map float32 [H, W, 2] (cv2.remap pixel
+    indices), valid bool [H, W] (the ray meets a finger plane in front of the camera, within `reach_m` of the tool
+    centre point along the approach axis, and the point projects inside the reference image)."""
+    o, d = rays_world(intr, T_gripper_cam)  # gripper frame
+    ahead = d[..., 2] > 1e-9
+    s0 = np.where(ahead, -o[..., 2] / np.where(ahead, d[..., 2], 1.0), 0.0)
+    side = np.sign(o[..., 1] + s0 * d[..., 1])  # which finger: where the ray crosses the TCP plane z = 0
+    dy = np.where(np.abs(d[..., 1]) > 1e-9, d[..., 1], 1e-9)
+    s = (side * (0.5 * opening + offset) - o[..., 1]) / dy
+    P = o + s[..., None] * d
+    P[..., 1] += side * 0.5 * (ref_opening - opening)
+    R, t = T_gripper_cam[:3, :3], T_gripper_cam[:3, 3]
+    p_cam = (P - t) @ R  # = R^T (P - t)
+    uv = project(intr, np.where(p_cam[..., 2:3] > 1e-6, p_cam, 1.0)) - 0.5
+    valid = ahead & (side != 0) & (s > 0) & (p_cam[..., 2] > 1e-6) & (np.abs(P[..., 2]) <= reach_m)
+    valid &= (uv[..., 0] >= 0) & (uv[..., 1] >= 0) & (uv[..., 0] <= intr.width - 1) & (uv[..., 1] <= intr.height - 1)
+    return uv.astype(np.float32), valid
+
+
+def warp_layer(ref_mask: np.ndarray, ref_rgb: np.ndarray, uv: np.ndarray, valid: np.ndarray):
+    """Reference finger layer (bool [H, W], uint8 [H, W, 3]) through a `finger_map` -> (bool [H, W], uint8 [H, W, 3])."""
+    m = cv2.remap(ref_mask.astype(np.float32), uv[..., 0], uv[..., 1], cv2.INTER_LINEAR) > 0.5
+    rgb = cv2.remap(ref_rgb, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR)
+    return m & valid, rgb
+
+
+def reference_bin(gm) -> int:
+    """The bin whose gripper is least hidden (the widest opening on ties): the fingers' reference view."""
+    return int(np.lexsort((-gm.bin_opening, gm.hidden.reshape(len(gm.hidden), -1).sum(1)))[0])
+
+
+def hidden_fingers(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, offset: float = 0.0,
+                   step_m: float = 5e-4):
+    """The gripper behind whatever covers it, at each frame's opening [T] (metres), from a `GripperModel`'s
+    reference bin: its gripper moved to that opening where it was not gripper before (the fingers), and kept in
+    place where it was (the palm, which does not move); less what is visible gripper in the frame's own bin.
+    -> (mask bool [T, H, W], rgb uint8 [T, H, W, 3]); nothing for a model without colours."""
+    opening = np.asarray(opening, np.float64)
+    H, W = gm.masks.shape[1:]
+    mask, rgb = np.zeros((len(opening), H, W), bool), np.zeros((len(opening), H, W, 3), np.uint8)
+    if gm.medians is None:
+        return mask, rgb
+    ref = reference_bin(gm)
+    ref_mask, ref_rgb = gm.masks[ref], gm.medians[ref]
+    bins = gm.bin_of(opening)
+    keys = np.round(opening / step_m).astype(np.int64)
+    for key in np.unique(keys):
+        uv, valid = finger_map(intr, T_gripper_cam, key * step_m, gm.bin_opening[ref], offset)
+        moved, c = warp_layer(ref_mask, ref_rgb, uv, valid)
+        moved &= ~ref_mask
+        sel = keys == key
+        mask[sel] = (moved | ref_mask)[None] & ~gm.masks[bins[sel]]
+        rgb[sel] = np.where(moved[..., None], c, ref_rgb)
+    return mask, rgb
