@@ -24,6 +24,7 @@ import dataclasses
 import json
 import os
 import platform
+import shutil
 import time
 from pathlib import Path
 from typing import Annotated
@@ -31,6 +32,7 @@ from typing import Annotated
 import numpy as np
 import tyro
 
+from nerfaug.augment.erase_cache import VERSION as ERASE_CACHE_VERSION
 from nerfaug.bench import lab, report
 from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, label, print_summary,
                                            write_report)
@@ -152,6 +154,21 @@ def _augmented_complete(path: Path, n: int) -> bool:
     return (path / "meta.json").is_file() and _n_episodes(path) + len(skipped) >= n
 
 
+def _drop_stale_augmented(d: Path, novel: str) -> None:
+    """An augmented dataset made from an older erase cache (other key: code, config or format changed) goes,
+    with the NeRF-Aug policy trained on it and that policy's evaluations: they would be resumed as done."""
+    aug, erase_meta = d / "augmented" / novel, d / "erase" / "erase.json"
+    if not (aug / "meta.json").is_file() or not erase_meta.is_file():
+        return
+    made_from = json.loads((aug / "meta.json").read_text()).get("extra", {}).get("provenance", {}).get("erase_cache_key")
+    if made_from == json.loads(erase_meta.read_text()).get("key"):
+        return
+    shutil.rmtree(aug)
+    shutil.rmtree(d / "policies" / f"nerfaug_{novel}", ignore_errors=True)
+    for js in (d / "evals").glob(f"nerfaug_{novel}__*.json"):
+        js.unlink()
+
+
 def _try(errors: dict, key: str, fn):
     """One novel object's failing stage (e.g. the expert cannot grasp it) must not hide the other rows."""
     try:
@@ -168,6 +185,7 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
     static, n, out = task.swap_role == "static", cfg.episodes, {}
     if "nerfaug" in cfg.rows:
         aug = d / "augmented" / novel
+        _drop_stale_augmented(d, novel)
         with clock.stage(f"{task.name}: augment {novel}", _augmented_complete(aug, n)):
             out["nerfaug"] = _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
                 d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device)[0])
@@ -244,8 +262,9 @@ def _run_task(cfg, clock, task_name: str) -> dict:
         models = {o: lab.object_model(cfg.out, clock, o, cfg.views, cfg.nerf_seconds, cfg.nerf_steps, cfg.device)
                   for o in [task.original, *novel]}
         meta = d / "erase" / "erase.json"
-        done = meta.is_file() and json.loads(meta.read_text()).get("complete")
-        with clock.stage(f"{task_name}: erase", bool(done)):
+        doc = json.loads(meta.read_text()) if meta.is_file() else {}
+        done = doc.get("complete") and doc.get("version") == ERASE_CACHE_VERSION
+        with clock.stage(f"{task_name}: erase", bool(done)):  # resumes at once when its key is unchanged
             lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static", cfg.fast_erase,
                       cfg.device)
     data = {o: _novel_data(cfg, clock, task, d, o, models, errors) for o in novel}
