@@ -19,24 +19,33 @@ import numpy as np
 from nerfaug.geometry.camera import project, rays_world
 
 
+def finger_plane_points(intr, T_gripper_cam: np.ndarray, opening: float, offset: float = 0.0,
+                        reach_m: float = 0.08) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where each wrist pixel's ray meets its finger's plane y = side (opening / 2 + offset), gripper frame.
+    -> points [H, W, 3] metres, side [H, W] (+1 / -1: the finger on that side of the tool centre point, by where
+    the ray crosses the plane z = 0), valid bool [H, W] (met in front of the camera, within `reach_m` of the
+    tool centre point along the approach axis)."""
+    o, d = rays_world(intr, T_gripper_cam)  # gripper frame
+    ahead = d[..., 2] > 1e-9
+    s0 = np.where(ahead, -o[..., 2] / np.where(ahead, d[..., 2], 1.0), 0.0)
+    side = np.sign(o[..., 1] + s0 * d[..., 1])
+    dy = np.where(np.abs(d[..., 1]) > 1e-9, d[..., 1], 1e-9)
+    s = (side * (0.5 * opening + offset) - o[..., 1]) / dy
+    P = o + s[..., None] * d
+    return P, side, ahead & (side != 0) & (s > 0) & (np.abs(P[..., 2]) <= reach_m)
+
+
 def finger_map(intr, T_gripper_cam: np.ndarray, opening: float, ref_opening: float, offset: float = 0.0,
                reach_m: float = 0.08) -> tuple[np.ndarray, np.ndarray]:
     """Backward map from the view at `opening` to the view at `ref_opening` (metres): for each pixel, where the
     finger point it would show was seen at the reference opening. -> map float32 [H, W, 2] (cv2.remap pixel
-    indices), valid bool [H, W] (the ray meets a finger plane in front of the camera, within `reach_m` of the tool
-    centre point along the approach axis, and the point projects inside the reference image)."""
-    o, d = rays_world(intr, T_gripper_cam)  # gripper frame
-    ahead = d[..., 2] > 1e-9
-    s0 = np.where(ahead, -o[..., 2] / np.where(ahead, d[..., 2], 1.0), 0.0)
-    side = np.sign(o[..., 1] + s0 * d[..., 1])  # which finger: where the ray crosses the TCP plane z = 0
-    dy = np.where(np.abs(d[..., 1]) > 1e-9, d[..., 1], 1e-9)
-    s = (side * (0.5 * opening + offset) - o[..., 1]) / dy
-    P = o + s[..., None] * d
+    indices), valid bool [H, W] (`finger_plane_points` valid, and the point projects inside the reference image)."""
+    P, side, valid = finger_plane_points(intr, T_gripper_cam, opening, offset, reach_m)
     P[..., 1] += side * 0.5 * (ref_opening - opening)
     R, t = T_gripper_cam[:3, :3], T_gripper_cam[:3, 3]
     p_cam = (P - t) @ R  # = R^T (P - t)
     uv = project(intr, np.where(p_cam[..., 2:3] > 1e-6, p_cam, 1.0)) - 0.5
-    valid = ahead & (side != 0) & (s > 0) & (p_cam[..., 2] > 1e-6) & (np.abs(P[..., 2]) <= reach_m)
+    valid = valid & (p_cam[..., 2] > 1e-6)
     valid &= (uv[..., 0] >= 0) & (uv[..., 1] >= 0) & (uv[..., 0] <= intr.width - 1) & (uv[..., 1] <= intr.height - 1)
     return uv.astype(np.float32), valid
 
@@ -76,3 +85,4 @@ def hidden_fingers(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, off
         mask[sel] = (moved | ref_mask)[None] & ~gm.masks[bins[sel]]
         rgb[sel] = np.where(moved[..., None], c, ref_rgb)
     return mask, rgb
+
