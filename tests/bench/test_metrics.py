@@ -93,5 +93,13 @@ def test_frame_fidelity_by_hand():
     assert grown["region_count"] == 2 * 36 * 3 and grown["region_psnr"] > r["region_psnr"]
     empty = frame_fidelity(gt, gt, np.zeros_like(gm), np.zeros_like(gm))
     assert math.isnan(empty["iou"]) and empty["iou_frames"] == 0 and math.isnan(empty["region_psnr"])
+    assert math.isnan(empty["psnr"]) and empty["object_frames"] == 0  # nothing in view: nothing to score
+    pm2, gm2 = pm.copy(), gm.copy()
+    pm2[1], gm2[1] = 0, 0
+    pred2 = pred.copy()
+    pred2[1] = gt[1]  # frame 1: no object in view, identical (120 dB): left out of the mean
+    one = frame_fidelity(pred2, gt, pm2, gm2, dilate_px=0)
+    assert one["object_frames"] == 1 and one["psnr"] == pytest.approx(r["psnr"], abs=1e-3)
+    assert one["ssim"] == pytest.approx(r["ssim"]) and len(one["per_frame_psnr"]) == 2
     with pytest.raises(ValueError, match="uint8"):
         frame_fidelity(pred.astype(np.float32), gt, pm, gm)

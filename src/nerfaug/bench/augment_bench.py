@@ -206,13 +206,13 @@ def _pool(parts: list[dict]) -> dict:
     if not parts:
         return {k: float("nan") for k in ("psnr", "ssim", "region_psnr", "iou", "iou_pooled")} | {"frames": 0}
     f = np.array([p["frames"] for p in parts], float)
-    fi = np.array([p["iou_frames"] for p in parts], float)
+    fi = np.array([p["iou_frames"] for p in parts], float)  # = object_frames: the frames PSNR and SSIM average
+    seen = [p for p in parts if p["iou_frames"]]
     n, union = sum(p["region_count"] for p in parts), sum(p["union"] for p in parts)
-    ious = [p["iou"] for p in parts if p["iou_frames"]]
-    return {"psnr": float(np.average([p["psnr"] for p in parts], weights=f)),
-            "ssim": float(np.average([p["ssim"] for p in parts], weights=f)),
+    return {"psnr": float(np.average([p["psnr"] for p in seen], weights=fi[fi > 0])) if seen else float("nan"),
+            "ssim": float(np.average([p["ssim"] for p in seen], weights=fi[fi > 0])) if seen else float("nan"),
             "region_psnr": psnr_from_mse(sum(p["region_sse"] for p in parts) / n) if n else float("nan"),
-            "iou": float(np.average(ious, weights=fi[fi > 0])) if ious else float("nan"),
+            "iou": float(np.average([p["iou"] for p in seen], weights=fi[fi > 0])) if seen else float("nan"),
             "iou_pooled": sum(p["inter"] for p in parts) / union if union else float("nan"),
             "frames": int(f.sum()), "min_frame_psnr": float(min(min(p["per_frame_psnr"]) for p in parts))}
 
@@ -424,7 +424,7 @@ def _summary(res: dict) -> dict:
             "failed_tasks": {t["task"]: t["error"] for t in res["tasks"] if "error" in t}}
 
 
-NOTES = """Notes. PSNR and SSIM are means over frames of whole-frame figures (SSIM: 11x11 gaussian window, sigma 1.5,
+NOTES = """Notes. PSNR and SSIM are means of whole-frame figures over the frames where the object is in view (ours or the ground truth; a frame without it is the same in both and would count 120 dB) (SSIM: 11x11 gaussian window, sigma 1.5,
 valid windows); region PSNR pools the squared error of every pixel in (GT novel mask | our mask) grown by
 {d} px over all frames; IoU is the mean over frames where either mask is non-empty of (our M > 0.5) vs the GT
 mask (`iou_pooled` in the JSON sums pixels instead). The 2D baseline pastes the nearest capture view's cut-out

@@ -56,7 +56,9 @@ def frame_fidelity(pred: np.ndarray, gt: np.ndarray, pred_mask: np.ndarray, gt_m
                    dilate_px: int = 3) -> dict:
     """Compare frames against ground truth. pred, gt: uint8 [T, H, W, 3]; pred_mask, gt_mask: uint8 [T, H, W]
     (255 = the object; > 127 counts as object). Returns:
-    psnr (mean over frames of the full-frame PSNR), ssim (mean over frames), region_sse / region_count (squared
+    psnr and ssim (means over the frames where either mask is non-empty, `object_frames` of them, of the full-frame
+    figures: a frame without the object in view is identical in both and would add 120 dB; nan if none),
+    per_frame_psnr (every frame), region_sse / region_count (squared
     error inside dilate(pred_mask | gt_mask, dilate_px), to pool over episodes), region_psnr (of this episode),
     iou (mean over frames where either mask is non-empty; nan if none), iou_frames (how many), inter / union
     (pixel counts summed over frames, for an IoU pooled over episodes)."""
@@ -70,13 +72,15 @@ def frame_fidelity(pred: np.ndarray, gt: np.ndarray, pred_mask: np.ndarray, gt_m
     a = torch.from_numpy(pred).float() / 255
     b = torch.from_numpy(gt).float() / 255
     psnrs = [float(psnr(a[t], b[t])) for t in range(len(a))]
-    ssims = [float(ssim(a[t], b[t])) for t in range(len(a))]
     pm, gm = pred_mask > 127, gt_mask > 127
+    seen = [t for t in range(len(pm)) if pm[t].any() or gm[t].any()]
+    ssims = [float(ssim(a[t], b[t])) for t in seen]
     region = dilate(pm | gm, dilate_px)
     sse, n = masked_sq_error(pred, gt, region)
-    ious = [float(mask_iou(torch.from_numpy(pm[t]).float(), torch.from_numpy(gm[t]).float()))
-            for t in range(len(pm)) if pm[t].any() or gm[t].any()]
-    return {"psnr": float(np.mean(psnrs)), "ssim": float(np.mean(ssims)), "region_sse": sse, "region_count": n,
+    ious = [float(mask_iou(torch.from_numpy(pm[t]).float(), torch.from_numpy(gm[t]).float())) for t in seen]
+    mean = lambda v: float(np.mean(v)) if len(v) else float("nan")  # noqa: E731
+    return {"psnr": mean([psnrs[t] for t in seen]), "ssim": mean(ssims), "object_frames": len(seen),
+            "region_sse": sse, "region_count": n,
             "region_psnr": psnr_from_mse(sse / n) if n else float("nan"),
             "iou": float(np.mean(ious)) if ious else float("nan"), "iou_frames": len(ious), "frames": len(psnrs),
             "inter": int((pm & gm).sum()), "union": int((pm | gm).sum()),
