@@ -17,6 +17,14 @@ def test_eq4_hand_derived():
     np.testing.assert_allclose(M.numpy(), [[[0.25, 0.0]]])
 
 
+def test_an_object_nearer_than_a_finger_covers_it():
+    occ = torch.tensor([[[1.0, 1.0, 1.0, 1.0, 0.0]]])
+    occ_depth = torch.tensor([[[0.10, 0.10, 0.10, 0.0, 0.0]]])  # fingers at 10 cm; pixel 3: the palm (unknown)
+    obj_depth = torch.tensor([[[0.08, 0.099, 0.0, 0.05, 0.05]]])  # nearer | within the 2 mm margin | not drawn
+    got = C.occluder_in_front(occ, occ_depth, obj_depth)
+    np.testing.assert_array_equal(got.numpy(), [[[0.0, 1.0, 1.0, 1.0, 0.0]]])
+
+
 def _down_camera(height=0.5):
     intr = camera.d455_intrinsics(32, 32)
     T_world_cam = se3.make_T(se3.euler_xyz_to_R(np.array([np.pi, 0, 0])), [0.1, 0.2, height])  # looking straight down

@@ -6,7 +6,7 @@ import numpy as np
 
 from nerfaug.geometry.camera import d455_intrinsics, project
 from nerfaug.geometry.se3 import inv_T
-from nerfaug.segment.fingers import finger_map, hidden_fingers
+from nerfaug.segment.fingers import finger_depth, finger_map, hidden_fingers
 from nerfaug.segment.gripper import GripperModel
 from nerfaug.sim.gripper import MAX_OPENING_M, T_gripper_cam_default
 
@@ -45,7 +45,7 @@ def test_a_model_without_colours_restores_nothing():
     assert m.shape == (2, 8, 8) and not m.any() and not rgb.any()
 
 
-def _render(env, opening):
+def _render(env, opening, depth=False):
     import mujoco
 
     q = (MAX_OPENING_M - opening) / 2
@@ -57,7 +57,21 @@ def _render(env, opening):
     body = body_of_geoms(env.model, ids)
     names = [env.model.body(int(b)).name if b >= 0 else "" for b in range(env.model.nbody)]
     grip = np.isin(body, [b for b, n in enumerate(names) if n.startswith("gripper")])
-    return env.renderer.rgb(env.data, "wrist"), grip
+    if not depth:
+        return env.renderer.rgb(env.data, "wrist"), grip
+    pads = np.isin(ids, [env.model.geom(f"gripper/{s}_pad").id for s in ("left", "right")])
+    return np.where(pads, _zdepth(env, "wrist"), 0.0)
+
+
+def _zdepth(env, camera):
+    """MuJoCo's depth buffer of the camera (metres, z-depth)."""
+    import mujoco
+
+    intr = env.cameras[camera]
+    with mujoco.Renderer(env.model, intr.height, intr.width) as r:
+        r.enable_depth_rendering()
+        r.update_scene(env.data, camera=camera)
+        return r.render()
 
 
 def test_the_lab_fingers_at_a_closed_opening_from_the_open_view():
@@ -70,6 +84,7 @@ def test_the_lab_fingers_at_a_closed_opening_from_the_open_view():
         env.reset(0)
         rgb_open, open_mask = _render(env, MAX_OPENING_M)
         rgb_closed, closed_mask = _render(env, 0.05)
+        pads_depth = _render(env, 0.05, depth=True)
     H, W = open_mask.shape
     hidden = np.zeros((2, H, W), bool)
     hidden[0] = closed_mask  # say the object hid all of the closed gripper
@@ -84,3 +99,11 @@ def test_the_lab_fingers_at_a_closed_opening_from_the_open_view():
     err = np.abs(rgb[0].astype(int) - rgb_closed).max(-1)[pred & moved]
     assert np.median(err) < 40  # the fingers' own colours, moved
     assert not m[1].any()  # at the reference opening the visible gripper is everything there is
+    # The fingers' depth on their planes, against MuJoCo's depth of the pads at 50 mm
+    depth = finger_depth(gm, np.array([0.05]), intr, env.T_gripper_cam)[0]
+    assert not depth[open_mask & closed_mask].any()  # the palm: unknown (always in front)
+    gm.masks[0] = closed_mask  # now the closed view is visible
+    depth = finger_depth(gm, np.array([0.05]), intr, env.T_gripper_cam)[0]
+    z = pads_depth
+    known = (depth > 0) & (z > 0)
+    assert known.sum() > 50 and np.median(np.abs(depth[known] - z[known])) < 0.012  # measured 8.5 mm: the pads' faces

@@ -22,6 +22,17 @@ def composite(
     return rgb_nerf * m + background * (1.0 - m), M
 
 
+def occluder_in_front(occluder: torch.Tensor, occluder_depth: torch.Tensor, object_depth: torch.Tensor,
+                      margin_m: float = 0.002) -> torch.Tensor:
+    """The occluder [B, H, W] less where the object's surface is nearer than the occluder by `margin_m` (a novel
+    object wider than the original covers the fingers that showed beside it). occluder_depth [B, H, W] metres,
+    0 = unknown (always in front); object_depth [B, H, W] metres, 0 where the object is not drawn. The fingers'
+    depth (`segment.fingers.finger_depth`, on the pads' inner planes) reads ~8 mm near in the lab, so this errs
+    towards keeping the fingers on top."""
+    behind = (occluder_depth > 0) & (object_depth > 0) & (object_depth < occluder_depth - margin_m)
+    return occluder * (~behind).to(occluder.dtype)
+
+
 def plane_hits(K_inv: torch.Tensor, T_world_cam: torch.Tensor, H: int, W: int, plane_z: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Where each pixel's ray meets the plane z = plane_z (world): points [B, H, W, 3] and a validity mask.
 

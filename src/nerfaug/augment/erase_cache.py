@@ -7,7 +7,7 @@ CACHE/
   stage_masks/episode_NNNNNN.npz   first-pass object masks + pose chain of one episode (resume point)
   gripper.npz                finger models of wrist cameras, plates of static cameras
   background/                background NeRF (safetensors + json), when fill = nerf
-  episodes/episode_NNNNNN.h5 the product: object_free, mask_object, mask_gripper, exposure_gain per camera,
+  episodes/episode_NNNNNN.h5 the product: object_free, mask_object, mask_gripper, depth_gripper, exposure_gain per camera,
                              T_world_obj, grasp_events (JSON attribute)
 ```
 Every file is written under a temporary name and renamed into place, so a crash leaves complete files only;
@@ -30,7 +30,7 @@ from nerfaug.data.atomic import atomic_write, write_json_atomic
 from nerfaug.geometry.pose_chain import GraspEvent
 
 FORMAT = "nerfaug-erase-cache"
-VERSION = 3  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored in object_free
+VERSION = 4  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper
 META = "erase.json"
 _OURS = (META, "stage_masks", "gripper.npz", "background", "episodes")
 
@@ -76,14 +76,14 @@ def events_from_json(d: list[dict]) -> list[GraspEvent]:
 
 
 def write_episode(root: Path, i: int, entry: dict) -> None:
-    """entry: object_free / mask_object / mask_gripper {cam: array}, exposure_gain {cam: [T]}, T_world_obj [T, 4, 4],
-    grasp_events."""
+    """entry: object_free / mask_object / mask_gripper / depth_gripper {cam: array}, exposure_gain {cam: [T]},
+    T_world_obj [T, 4, 4], grasp_events."""
     def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"], f.attrs["version"], f.attrs["episode"] = FORMAT, VERSION, i
             f.attrs["grasp_events"] = json.dumps(events_to_json(entry["grasp_events"]))
             f.create_dataset("T_world_obj", data=np.asarray(entry["T_world_obj"], np.float64))
-            for group in ("object_free", "mask_object", "mask_gripper"):
+            for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper"):
                 for cam, x in entry[group].items():
                     chunks = (1,) + x.shape[1:] if len(x) else None
                     f.create_dataset(f"{group}/{cam}", data=x, chunks=chunks, compression="gzip", compression_opts=3)
@@ -102,16 +102,16 @@ def read_episode(root: Path, i: int, cameras: list[str] | None = None) -> dict:
             T_wo = f["T_world_obj"][()]
             out = {"T_world_obj": T_wo, "grasp_events": events_from_json(json.loads(f.attrs["grasp_events"]))}
             cams = cameras if cameras is not None else list(f["object_free"].keys())
-            for group in ("object_free", "mask_object", "mask_gripper", "exposure_gain"):
+            for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper", "exposure_gain"):
                 out[group] = {c: f[f"{group}/{c}"][()] for c in cams}
     except (OSError, KeyError, ValueError, json.JSONDecodeError) as e:
         raise EraseCacheError(f"{path} (episode {i}): unreadable or incomplete erase-cache file ({e}); rerun "
                               f"`nerfaug erase` to recompute it") from None
     T = len(out["T_world_obj"])
     for c in out["object_free"]:
-        shapes = (out["object_free"][c].shape[:3], out["mask_object"][c].shape, out["mask_gripper"][c].shape)
-        if len({s[0] for s in shapes}) != 1 or shapes[0][0] != T or shapes[0] != shapes[1] or shapes[1] != shapes[2] \
-                or out["exposure_gain"][c].shape != (T,):
+        shapes = (out["object_free"][c].shape[:3], out["mask_object"][c].shape, out["mask_gripper"][c].shape,
+                  out["depth_gripper"][c].shape)
+        if shapes[0][0] != T or len(set(shapes)) != 1 or out["exposure_gain"][c].shape != (T,):
             raise EraseCacheError(f"{path} (episode {i}), camera {c!r}: array shapes {shapes} disagree with the "
                                   f"{T} poses; rerun `nerfaug erase` to recompute it")
     return out

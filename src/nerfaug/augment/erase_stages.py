@@ -20,7 +20,7 @@ from nerfaug.inpaint.harmonise import harmonise
 from nerfaug.inpaint.opencv_fill import fill_opencv
 from nerfaug.inpaint.plate import estimate_plate
 from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
-from nerfaug.segment.fingers import hidden_fingers
+from nerfaug.segment.fingers import finger_depth, hidden_fingers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
 from nerfaug.segment.object_masks import masks_from_model
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
@@ -148,11 +148,12 @@ def _fill_nerf(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.nd
 
 
 def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
-    """-> the cache entry of one episode: object_free, mask_object, mask_gripper, exposure_gain per camera, pose
-    chain."""
+    """-> the cache entry of one episode: object_free, mask_object, mask_gripper, depth_gripper (the visible fingers'
+    z-depth in metres, 0 where not known: always in front), exposure_gain per camera, pose chain."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
-             "object_free": {}, "mask_object": {}, "mask_gripper": {}, "exposure_gain": stage["gain"]}
+             "object_free": {}, "mask_object": {}, "mask_gripper": {}, "depth_gripper": {},
+             "exposure_gain": stage["gain"]}
     for cam in meta.cameras:
         frames = ep.frames[cam.name]
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg)
@@ -173,14 +174,18 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
                 fill = np.stack([harmonise(f, r, h, k) for f, r, h, k in zip(frames, fill, hole, known)])
         else:
             fill = np.stack([fill_opencv(f, m, cfg.fill) for f, m in zip(frames, (w > 0).astype(np.uint8))])
-        if cam.mount == "wrist" and cfg.restore_fingers:
-            fingers, colour = hidden_fingers(occluders[cam.name], ep.gripper_opening, cam.intrinsics, cam.T_gripper_cam,
-                                            cfg.finger_plane_offset_m)
-            fill = np.where(fingers[..., None], colour, fill)
+        depth = np.zeros(frames.shape[:3], np.float32)
+        if cam.mount == "wrist":
+            args = (occluders[cam.name], ep.gripper_opening, cam.intrinsics, cam.T_gripper_cam, cfg.finger_plane_offset_m)
+            depth = finger_depth(*args)
+            if cfg.restore_fingers:
+                fingers, colour = hidden_fingers(*args)
+                fill = np.where(fingers[..., None], colour, fill)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask
         entry["mask_gripper"][cam.name] = occ.astype(np.uint8)
+        entry["depth_gripper"][cam.name] = np.where(occ > 0, depth, 0.0).astype(np.float16)
     return entry
 
 

@@ -77,9 +77,10 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
             T_oc = pose_chain.add_pose_noise(T_oc, rng, opts.noise_t_m, opts.noise_r_rad)
         bg = cache_entry["object_free"][cam.name]
         occ = cache_entry.get("mask_gripper", {}).get(cam.name)
+        occ_depth = cache_entry.get("depth_gripper", {}).get(cam.name)
         gain = cache_entry.get("exposure_gain", {}).get(cam.name) if opts.match_exposure else None
         frames[cam.name], masks[cam.name] = _render_camera(
-            model, cam.intrinsics, T_oc, poses[cam.name], T_wo, bg, occ, gain, meta.support_z, opts, jit, dev
+            model, cam.intrinsics, T_oc, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts, jit, dev
         )
     return frames, masks
 
@@ -91,7 +92,7 @@ def _jitter_factors(rng: np.random.Generator, s: float) -> tuple[float, float, f
     return (1 + s * u[0], 1 + s * u[1], 1 + s * u[2], 0.1 * s * u[3])
 
 
-def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, gain, support_z, opts, jit, dev):
+def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain, support_z, opts, jit, dev):
     T = len(T_oc)
     out = np.empty_like(bg_u8)
     mask_out = np.empty(bg_u8.shape[:3], dtype=np.uint8)
@@ -100,7 +101,7 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, gain, support_z
     for s in range(0, T, opts.chunk_frames):
         e = min(T, s + opts.chunk_frames)
         with torch.no_grad():
-            rgb, alpha, _ = model.render(intr, torch.tensor(T_oc[s:e], dtype=torch.float32, device=dev))
+            rgb, alpha, depth = model.render(intr, torch.tensor(T_oc[s:e], dtype=torch.float32, device=dev))
         rgb = rgb.to(dev, torch.float32)
         if gain is not None:  # the light the original object was under in this frame (erase's exposure gain)
             rgb = rgb * torch.as_tensor(np.asarray(gain[s:e], np.float32), device=dev)[:, None, None, None]
@@ -108,6 +109,8 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, gain, support_z
             rgb = C.color_jitter(rgb, *jit)
         bg = torch.from_numpy(bg_u8[s:e]).to(dev).float() / 255.0
         occ = None if occ_u8 is None else torch.from_numpy(occ_u8[s:e]).to(dev).float() / 255.0
+        if occ is not None and occ_depth is not None:
+            occ = C.occluder_in_front(occ, torch.from_numpy(occ_depth[s:e].astype(np.float32)).to(dev), depth.to(dev))
         if opts.shadow:
             sh = C.contact_shadow(K_inv, torch.tensor(T_wc[s:e], device=dev), torch.tensor(T_wo[s:e], device=dev),
                                   intr.height, intr.width, support_z, half_xy, strength=opts.shadow_strength)

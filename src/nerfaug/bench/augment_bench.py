@@ -189,7 +189,7 @@ def _render_rate(cfg, task_dir: Path, model_path: Path, index: int, frames: int 
     sub_ep = types.SimpleNamespace(T_world_gripper=ep.T_world_gripper[ts])  # all render_episode reads of it
     sub = {"T_world_obj": entry["T_world_obj"][ts], "grasp_events": [],
            **{g: {c: x[ts] for c, x in entry[g].items()}
-              for g in ("object_free", "mask_object", "mask_gripper", "exposure_gain")}}
+              for g in ("object_free", "mask_object", "mask_gripper", "depth_gripper", "exposure_gain")}}
     opts, model = _render_opts(cfg, task_dir), ObjectModel.load(model_path, device=cfg.device)
     times = []
     for _ in range(repeats):

@@ -86,3 +86,27 @@ def hidden_fingers(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, off
         rgb[sel] = np.where(moved[..., None], c, ref_rgb)
     return mask, rgb
 
+
+
+def finger_depth(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, offset: float = 0.0,
+                 step_m: float = 5e-4) -> np.ndarray:
+    """Camera z-depth (metres) of the visible fingers at each frame's opening [T], on their finger planes: where
+    a novel object's surface is nearer, it is in front of them (a wider object hides the fingers that showed
+    beside the original). 0 elsewhere: the palm (gripper in every bin), which nothing held gets in front of, and
+    what is not gripper. -> float32 [T, H, W]; zeros for a model without the reference data."""
+    opening = np.asarray(opening, np.float64)
+    H, W = gm.masks.shape[1:]
+    out = np.zeros((len(opening), H, W), np.float32)
+    if gm.medians is None:
+        return out
+    fingers = gm.masks & ~np.logical_and.reduce(gm.masks | gm.hidden)  # per bin
+    bins = gm.bin_of(opening)
+    keys = np.round(opening / step_m).astype(np.int64)
+    R, t = T_gripper_cam[:3, :3], T_gripper_cam[:3, 3]
+    for key in np.unique(keys):
+        P, _, valid = finger_plane_points(intr, T_gripper_cam, key * step_m, offset)
+        z = ((P - t) @ R)[..., 2]
+        sel = np.nonzero(keys == key)[0]
+        on = fingers[bins[sel]] & valid[None] & (z > 0)[None]
+        out[sel] = np.where(on, z[None], 0.0)
+    return out
