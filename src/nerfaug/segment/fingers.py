@@ -8,7 +8,8 @@ where its ray meets the plane y = +-(w / 2 + offset) (offset 0: the pads' inner 
 opening, so `cv2.remap` draws the reference view's gripper at any opening.
 
 Erase uses it: where the original object hid the fingers, they are put back into the object-free frames (they
-are there behind any narrower novel object, as in the lab's ground truth), instead of the background NeRF's table.
+are there behind any narrower novel object, as in the lab's ground truth), instead of the background NeRF's table;
+and it stores the visible fingers' depth on the same planes, so augment draws a wider novel object over them.
 """
 
 from __future__ import annotations
@@ -85,7 +86,6 @@ def hidden_fingers(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, off
         mask[sel] = (moved | ref_mask)[None] & ~gm.masks[bins[sel]]
         rgb[sel] = np.where(moved[..., None], c, ref_rgb)
     return mask, rgb
-
 
 
 def finger_depth(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, offset: float = 0.0,
