@@ -96,9 +96,10 @@ class EraseConfig:
     bg_frame_stride: int = 2
     """Every n-th frame of each episode trains the background NeRF."""
     restore_fingers: bool = True
-    """Wrist cameras: where the original object hid the fingers, draw them back (the fingers' view at a wider
-    opening, moved along the gripper's closing axis y; `segment.fingers`) instead of the background NeRF's table:
-    behind a narrower novel object they show, as in the world."""
+    """Wrist cameras: model the fingers as sliding along the gripper's closing axis y (`segment.fingers`): where the
+    original object hid them, draw them back (their view at a wider opening, moved) instead of the background
+    NeRF's table, as behind a narrower novel object they show; and store the visible fingers' depth, so a wider
+    novel object is drawn over them. Off: neither (for a gripper frame other than TCP origin, y closing)."""
     finger_plane_offset_m: float = 0.0
     """Depth of the fingers for --restore-fingers: their pixels are taken to lie on the planes y = +-(opening / 2
     + this), the pads' inner faces at 0 (the gripper frame's origin must be the tool centre point)."""

@@ -175,12 +175,11 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         else:
             fill = np.stack([fill_opencv(f, m, cfg.fill) for f, m in zip(frames, (w > 0).astype(np.uint8))])
         depth = np.zeros(frames.shape[:3], np.float32)
-        if cam.mount == "wrist":
+        if cam.mount == "wrist" and cfg.restore_fingers:
             args = (occluders[cam.name], ep.gripper_opening, cam.intrinsics, cam.T_gripper_cam, cfg.finger_plane_offset_m)
             depth = finger_depth(*args)
-            if cfg.restore_fingers:
-                fingers, colour = hidden_fingers(*args)
-                fill = np.where(fingers[..., None], colour, fill)
+            fingers, colour = hidden_fingers(*args)
+            fill = np.where(fingers[..., None], colour, fill)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask
