@@ -167,7 +167,7 @@ def test_augment_bench_tables_join_the_report_or_say_why_not(tmp_path):
     assert msg.startswith(f"augment bench: could not read {bad} (KeyError")
 
 
-def test_an_augmented_dataset_of_an_older_erase_cache_goes_with_its_policy_and_evals(tmp_path):
+def test_a_dataset_of_an_older_erase_cache_goes_with_its_policy_and_evals(tmp_path):
     d = tmp_path / "lift_up_high"
     (d / "erase").mkdir(parents=True)
     (d / "erase" / "erase.json").write_text(json.dumps({"key": "new", "complete": True}))
@@ -179,7 +179,7 @@ def test_an_augmented_dataset_of_an_older_erase_cache_goes_with_its_policy_and_e
         (d / "evals" / f"nerfaug_{novel}__{novel}__n20.json").write_text("{}")
     (d / "evals" / "default__popcorn__n20.json").write_text("{}")
     for novel in ("popcorn", "yellow_book"):
-        pb._drop_stale_augmented(d, novel)
+        pb._drop_stale(d, "augmented", "nerfaug", novel)
     assert not (d / "augmented" / "popcorn").exists() and not (d / "policies" / "nerfaug_popcorn").exists()
     assert sorted(p.name for p in (d / "evals").iterdir()) == ["default__popcorn__n20.json",
                                                                "nerfaug_yellow_book__yellow_book__n20.json"]
