@@ -32,6 +32,9 @@ def test_fixed_overlay_is_found_per_opening():
         assert _iou(est[-1], truth[-1]) > 0.95  # closed: fingers moved
     arr = GripperModel.from_arrays(model.to_arrays())
     np.testing.assert_array_equal(arr.masks_for(eps[0][1]), model.masks_for(eps[0][1]))
+    for field in ("hidden", "medians", "bin_opening"):  # the finger layer travels too (segment.fingers)
+        np.testing.assert_array_equal(getattr(arr, field), getattr(model, field))
+    np.testing.assert_allclose(sorted(model.bin_opening), [0.04, 0.085])
 
 
 def test_a_still_object_is_not_gripper():
