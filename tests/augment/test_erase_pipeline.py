@@ -298,3 +298,6 @@ def test_roi_prompt_through_the_pose_chain(demos, tmp_path):
     assert (m & tr).sum() / (m | tr).sum() > 0.6
     with pytest.raises(ValueError, match="together"):
         EraseConfig(dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0))
+    for bad in (0.2, float("nan")):  # millimetres meant, metres given; or no number
+        with pytest.raises(ValueError, match="finger-plane-offset-m"):
+            EraseConfig(dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0), roi_max=(1, 1, 1), finger_plane_offset_m=bad)

@@ -137,6 +137,9 @@ class EraseConfig:
             raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0 are required")
         if not (self.bg_height_m > 0 and self.bg_max_extent_m > 0):
             raise ValueError("erase: --bg-height-m and --bg-max-extent-m must be > 0")
+        if not abs(self.finger_plane_offset_m) <= 0.05:  # also refuses nan
+            raise ValueError(f"erase: --finger-plane-offset-m is metres beyond the pads' inner faces, within +-0.05; "
+                             f"got {self.finger_plane_offset_m}")
         for p in (self.original, self.prompts, self.sam_checkpoint):
             if p is not None and not Path(p).exists():
                 raise FileNotFoundError(f"erase: {p} does not exist")
