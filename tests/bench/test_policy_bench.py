@@ -168,19 +168,28 @@ def test_augment_bench_tables_join_the_report_or_say_why_not(tmp_path):
 
 
 def test_a_dataset_of_an_older_erase_cache_goes_with_its_policy_and_evals(tmp_path):
-    d = tmp_path / "lift_up_high"
+    from nerfaug.augment import model_info
+    from nerfaug.augment.erase_cache import FORMAT, META, VERSION
+
+    d, model = tmp_path / "lift_up_high", tmp_path / "model"
     (d / "erase").mkdir(parents=True)
-    (d / "erase" / "erase.json").write_text(json.dumps({"key": "new", "complete": True}))
-    for novel, key in (("popcorn", "old"), ("yellow_book", "new")):
+    (d / "erase" / META).write_text(json.dumps({"format": FORMAT, "version": VERSION, "key": "new", "complete": True}))
+    model.mkdir()
+    (model / "config.json").write_text("{}")
+    (model / "model.safetensors").write_bytes(b"weights")
+    mh = model_info.content_hash(model)
+    for novel, key, h in (("popcorn", "old", mh), ("yellow_book", "new", mh), ("blue_ketchup", "new", "other")):
         (d / "augmented" / novel).mkdir(parents=True)
-        (d / "augmented" / novel / "meta.json").write_text(json.dumps({"extra": {"provenance": {"erase_cache_key": key}}}))
+        prov = {"erase_cache_key": key, "object_model_hash": h}
+        (d / "augmented" / novel / "meta.json").write_text(json.dumps({"extra": {"provenance": prov}}))
         (d / "policies" / f"nerfaug_{novel}").mkdir(parents=True)
         (d / "evals").mkdir(exist_ok=True)
         (d / "evals" / f"nerfaug_{novel}__{novel}__n20.json").write_text("{}")
     (d / "evals" / "default__popcorn__n20.json").write_text("{}")
-    for novel in ("popcorn", "yellow_book"):
-        pb._drop_stale(d, "augmented", "nerfaug", novel)
-    assert not (d / "augmented" / "popcorn").exists() and not (d / "policies" / "nerfaug_popcorn").exists()
+    for novel in ("popcorn", "yellow_book", "blue_ketchup"):
+        pb._drop_stale(d, "augmented", "nerfaug", novel, model)
+    for novel in ("popcorn", "blue_ketchup"):  # another erase cache; another model
+        assert not (d / "augmented" / novel).exists() and not (d / "policies" / f"nerfaug_{novel}").exists()
     assert sorted(p.name for p in (d / "evals").iterdir()) == ["default__popcorn__n20.json",
                                                                "nerfaug_yellow_book__yellow_book__n20.json"]
     assert (d / "augmented" / "yellow_book" / "meta.json").is_file() and (d / "policies" / "nerfaug_yellow_book").is_dir()

@@ -112,19 +112,9 @@ def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
     from nerfaug.augment.config import AugmentConfig
     from nerfaug.augment.pipeline import run_augment
 
-    import shutil
-
-    from nerfaug.augment import model_info
-    from nerfaug.augment.erase_cache import EraseCache
-
     noise = {} if cfg.pose_noise else {"noise_t_m": 0.0, "noise_r_deg": 0.0}
     out = task_dir / ("augmented_noise" if cfg.pose_noise else "augmented")
-    old = out / Path(model).name / "meta.json"  # the model is named by its directory (see lab.object_model)
-    if old.is_file():  # this bench's own derived data: rebuild it when the erase cache or the model changed
-        prov = json.loads(old.read_text()).get("extra", {}).get("provenance", {})
-        if (prov.get("erase_cache_key"), prov.get("object_model_hash")) != \
-                (EraseCache(task_dir / "erase").key, model_info.content_hash(model)):
-            shutil.rmtree(old.parent)
+    lab.drop_if_stale(out / Path(model).name, task_dir / "erase", model)  # named by its folder (lab.object_model)
     r = run_augment(AugmentConfig(dataset=task_dir / "demos", objects=[model], erase_cache=task_dir / "erase", out=out,
                                   never_grasped=never_grasped, device=cfg.device, **noise))[0]
     stats = Path(r["out"]) / "bench_timing.json"

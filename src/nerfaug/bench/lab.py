@@ -87,6 +87,25 @@ def object_model(out: Path, clock: StageClock, obj: str, views: int, seconds: fl
     return cap, mdl
 
 
+def drop_if_stale(dataset: Path, erase_cache: Path, model: Path) -> bool:
+    """Delete a benchmark's derived dataset (augmented or pasted) whose provenance names another erase cache or
+    object model than these (a rerun would resume it as done, or refuse its meta). -> True when deleted."""
+    import shutil
+
+    from nerfaug.augment import model_info
+    from nerfaug.augment.erase_cache import EraseCache
+
+    meta = Path(dataset) / "meta.json"
+    if not meta.is_file():
+        return False
+    prov = json.loads(meta.read_text()).get("extra", {}).get("provenance", {})
+    if (prov.get("erase_cache_key"), prov.get("object_model_hash")) == \
+            (EraseCache(erase_cache).key, model_info.content_hash(model)):
+        return False
+    shutil.rmtree(dataset)
+    return True
+
+
 def erase(demos: Path, original_model: Path, out: Path, never_grasped: bool, quick: bool = False,
           device: str = "cpu") -> Path:
     from nerfaug.augment.erase import run_erase

@@ -154,19 +154,13 @@ def _augmented_complete(path: Path, n: int) -> bool:
     return (path / "meta.json").is_file() and _n_episodes(path) + len(skipped) >= n
 
 
-def _drop_stale(d: Path, product: str, method: str, novel: str) -> None:
-    """A dataset under d/product/novel made from an older erase cache (other key: code, config or format changed)
-    goes, with the `method` policy trained on it and that policy's evaluations: they would be resumed as done."""
-    ds, erase_meta = d / product / novel, d / "erase" / "erase.json"
-    if not (ds / "meta.json").is_file() or not erase_meta.is_file():
-        return
-    made_from = json.loads((ds / "meta.json").read_text()).get("extra", {}).get("provenance", {}).get("erase_cache_key")
-    if made_from == json.loads(erase_meta.read_text()).get("key"):
-        return
-    shutil.rmtree(ds)
-    shutil.rmtree(d / "policies" / f"{method}_{novel}", ignore_errors=True)
-    for js in (d / "evals").glob(f"{method}_{novel}__*.json"):
-        js.unlink()
+def _drop_stale(d: Path, product: str, method: str, novel: str, model: Path) -> None:
+    """A dataset under d/product/novel made from another erase cache or model goes, with the `method` policy
+    trained on it and that policy's evaluations: they would be resumed as done."""
+    if lab.drop_if_stale(d / product / novel, d / "erase", model):
+        shutil.rmtree(d / "policies" / f"{method}_{novel}", ignore_errors=True)
+        for js in (d / "evals").glob(f"{method}_{novel}__*.json"):
+            js.unlink()
 
 
 def _try(errors: dict, key: str, fn):
@@ -185,13 +179,13 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
     static, n, out = task.swap_role == "static", cfg.episodes, {}
     if "nerfaug" in cfg.rows:
         aug = d / "augmented" / novel
-        _drop_stale(d, "augmented", "nerfaug", novel)
+        _drop_stale(d, "augmented", "nerfaug", novel, models[novel][1])
         with clock.stage(f"{task.name}: augment {novel}", _augmented_complete(aug, n)):
             out["nerfaug"] = _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
                 d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device)[0])
     if "paste2d" in cfg.rows:
         paste = d / "paste2d" / novel
-        _drop_stale(d, "paste2d", "paste2d", novel)
+        _drop_stale(d, "paste2d", "paste2d", novel, models[novel][1])
         with clock.stage(f"{task.name}: paste2d {novel}", _n_episodes(paste) >= n):
             out["paste2d"] = _try(errors, f"paste2d/{novel}", lambda: Path(write_baseline_dataset(
                 d / "demos", d / "erase", *models[novel], paste, cfg.device)["out"]))
