@@ -6,7 +6,7 @@ import numpy as np
 
 from nerfaug.geometry.camera import d455_intrinsics, project
 from nerfaug.geometry.se3 import inv_T
-from nerfaug.segment.fingers import finger_depth, finger_map, hidden_fingers
+from nerfaug.segment.fingers import finger_layers, finger_map
 from nerfaug.segment.gripper import GripperModel
 from nerfaug.sim.gripper import MAX_OPENING_M, T_gripper_cam_default
 
@@ -41,8 +41,8 @@ def test_map_moves_a_pad_face_point_along_the_closing_axis():
 
 def test_a_model_without_colours_restores_nothing():
     gm = GripperModel(np.array([-np.inf, np.inf]), np.zeros((1, 8, 8), bool))
-    m, rgb = hidden_fingers(gm, np.array([0.04, 0.05]), d455_intrinsics(8, 8), T_gripper_cam_default())
-    assert m.shape == (2, 8, 8) and not m.any() and not rgb.any()
+    m, rgb, depth = finger_layers(gm, np.array([0.04, 0.05]), d455_intrinsics(8, 8), T_gripper_cam_default())
+    assert m.shape == (2, 8, 8) and not m.any() and not rgb.any() and not depth.any()
 
 
 def _render(env, opening, depth=False):
@@ -90,7 +90,7 @@ def test_the_lab_fingers_at_a_closed_opening_from_the_open_view():
     hidden[0] = closed_mask  # say the object hid all of the closed gripper
     gm = GripperModel(np.array([-np.inf, 0.06, np.inf]), np.stack([np.zeros_like(closed_mask), open_mask]), hidden,
                       np.stack([rgb_closed, rgb_open]), np.array([0.05, MAX_OPENING_M]))
-    m, rgb = hidden_fingers(gm, np.array([0.05, MAX_OPENING_M]), intr, env.T_gripper_cam)
+    m, rgb, depth = finger_layers(gm, np.array([0.05, MAX_OPENING_M]), intr, env.T_gripper_cam)
     moved = closed_mask & ~open_mask  # where the fingers went
     pred = m[0] & ~open_mask
     iou = (pred & moved).sum() / (pred | moved).sum()
@@ -100,10 +100,9 @@ def test_the_lab_fingers_at_a_closed_opening_from_the_open_view():
     assert np.median(err) < 40  # the fingers' own colours, moved
     assert not m[1].any()  # at the reference opening the visible gripper is everything there is
     # The fingers' depth on their planes, against MuJoCo's depth of the pads at 50 mm
-    depth = finger_depth(gm, np.array([0.05]), intr, env.T_gripper_cam)[0]
-    assert not depth[open_mask & closed_mask].any()  # the palm: unknown (always in front)
+    assert not depth[0][open_mask & closed_mask].any()  # the palm: unknown (always in front)
     gm.masks[0] = closed_mask  # now the closed view is visible
-    depth = finger_depth(gm, np.array([0.05]), intr, env.T_gripper_cam)[0]
+    depth = finger_layers(gm, np.array([0.05]), intr, env.T_gripper_cam)[2][0]
     z = pads_depth
     known = (depth > 0) & (z > 0)
     assert known.sum() > 50 and np.median(np.abs(depth[known] - z[known])) < 0.012  # measured 8.5 mm: the pads' faces

@@ -20,7 +20,7 @@ from nerfaug.inpaint.harmonise import harmonise
 from nerfaug.inpaint.opencv_fill import fill_opencv
 from nerfaug.inpaint.plate import estimate_plate
 from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
-from nerfaug.segment.fingers import finger_depth, hidden_fingers
+from nerfaug.segment.fingers import finger_layers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
 from nerfaug.segment.object_masks import masks_from_model
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
@@ -176,9 +176,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
             fill = np.stack([fill_opencv(f, m, cfg.fill) for f, m in zip(frames, (w > 0).astype(np.uint8))])
         depth = np.zeros(frames.shape[:3], np.float32)
         if cam.mount == "wrist" and cfg.restore_fingers:
-            args = (occluders[cam.name], ep.gripper_opening, cam.intrinsics, cam.T_gripper_cam, cfg.finger_plane_offset_m)
-            depth = finger_depth(*args)
-            fingers, colour = hidden_fingers(*args)
+            fingers, colour, depth = finger_layers(occluders[cam.name], ep.gripper_opening, cam.intrinsics,
+                                                   cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)

@@ -41,7 +41,12 @@ def finger_map(intr, T_gripper_cam: np.ndarray, opening: float, ref_opening: flo
     """Backward map from the view at `opening` to the view at `ref_opening` (metres): for each pixel, where the
     finger point it would show was seen at the reference opening. -> map float32 [H, W, 2] (cv2.remap pixel
     indices), valid bool [H, W] (`finger_plane_points` valid, and the point projects inside the reference image)."""
-    P, side, valid = finger_plane_points(intr, T_gripper_cam, opening, offset, reach_m)
+    return _map_from_points(intr, T_gripper_cam, *finger_plane_points(intr, T_gripper_cam, opening, offset, reach_m),
+                            opening, ref_opening)
+
+
+def _map_from_points(intr, T_gripper_cam, P, side, valid, opening: float, ref_opening: float):
+    P = P.copy()
     P[..., 1] += side * 0.5 * (ref_opening - opening)
     R, t = T_gripper_cam[:3, :3], T_gripper_cam[:3, 3]
     p_cam = (P - t) @ R  # = R^T (P - t)
@@ -63,50 +68,37 @@ def reference_bin(gm) -> int:
     return int(np.lexsort((-gm.bin_opening, gm.hidden.reshape(len(gm.hidden), -1).sum(1)))[0])
 
 
-def hidden_fingers(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, offset: float = 0.0,
-                   step_m: float = 5e-4):
-    """The gripper behind whatever covers it, at each frame's opening [T] (metres), from a `GripperModel`'s
-    reference bin: its gripper moved to that opening where it was not gripper before (the fingers), and kept in
-    place where it was (the palm, which does not move); less what is visible gripper in the frame's own bin.
-    -> (mask bool [T, H, W], rgb uint8 [T, H, W, 3]); nothing for a model without colours."""
+def finger_layers(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, offset: float = 0.0,
+                  step_m: float = 5e-4):
+    """What a `GripperModel` says of each frame at its opening [T] (metres), one plane map per opening:
+
+    - hidden mask bool [T, H, W] and rgb uint8 [T, H, W, 3]: the gripper behind whatever covers it, i.e. the
+      reference bin's gripper moved to that opening where it was not gripper before (the fingers) and kept in
+      place where it was (the palm, which does not move), less what is visible gripper in the frame's own bin;
+    - depth float32 [T, H, W]: camera z-depth (metres) of the visible fingers on their planes, where a novel
+      object's surface is nearer it is in front of them (a wider object hides the fingers that showed beside the
+      original); 0 elsewhere: the palm (gripper or hidden in every bin), which nothing held gets in front of.
+
+    All empty for a model without colours."""
     opening = np.asarray(opening, np.float64)
-    H, W = gm.masks.shape[1:]
-    mask, rgb = np.zeros((len(opening), H, W), bool), np.zeros((len(opening), H, W, 3), np.uint8)
+    T, (H, W) = len(opening), gm.masks.shape[1:]
+    mask, rgb, depth = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
     if gm.medians is None:
-        return mask, rgb
+        return mask, rgb, depth
     ref = reference_bin(gm)
     ref_mask, ref_rgb = gm.masks[ref], gm.medians[ref]
-    bins = gm.bin_of(opening)
-    keys = np.round(opening / step_m).astype(np.int64)
-    for key in np.unique(keys):
-        uv, valid = finger_map(intr, T_gripper_cam, key * step_m, gm.bin_opening[ref], offset)
-        moved, c = warp_layer(ref_mask, ref_rgb, uv, valid)
-        moved &= ~ref_mask
-        sel = keys == key
-        mask[sel] = (moved | ref_mask)[None] & ~gm.masks[bins[sel]]
-        rgb[sel] = np.where(moved[..., None], c, ref_rgb)
-    return mask, rgb
-
-
-def finger_depth(gm, opening: np.ndarray, intr, T_gripper_cam: np.ndarray, offset: float = 0.0,
-                 step_m: float = 5e-4) -> np.ndarray:
-    """Camera z-depth (metres) of the visible fingers at each frame's opening [T], on their finger planes: where
-    a novel object's surface is nearer, it is in front of them (a wider object hides the fingers that showed
-    beside the original). 0 elsewhere: the palm (gripper in every bin), which nothing held gets in front of, and
-    what is not gripper. -> float32 [T, H, W]; zeros for a model without the reference data."""
-    opening = np.asarray(opening, np.float64)
-    H, W = gm.masks.shape[1:]
-    out = np.zeros((len(opening), H, W), np.float32)
-    if gm.medians is None:
-        return out
     fingers = gm.masks & ~np.logical_and.reduce(gm.masks | gm.hidden)  # per bin
     bins = gm.bin_of(opening)
     keys = np.round(opening / step_m).astype(np.int64)
     R, t = T_gripper_cam[:3, :3], T_gripper_cam[:3, 3]
     for key in np.unique(keys):
-        P, _, valid = finger_plane_points(intr, T_gripper_cam, key * step_m, offset)
+        w, sel = key * step_m, np.nonzero(keys == key)[0]
+        P, side, valid = finger_plane_points(intr, T_gripper_cam, w, offset)
+        moved, c = warp_layer(ref_mask, ref_rgb, *_map_from_points(intr, T_gripper_cam, P, side, valid, w,
+                                                                    gm.bin_opening[ref]))
+        moved &= ~ref_mask
+        mask[sel] = (moved | ref_mask)[None] & ~gm.masks[bins[sel]]
+        rgb[sel] = np.where(moved[..., None], c, ref_rgb)
         z = ((P - t) @ R)[..., 2]
-        sel = np.nonzero(keys == key)[0]
-        on = fingers[bins[sel]] & valid[None] & (z > 0)[None]
-        out[sel] = np.where(on, z[None], 0.0)
-    return out
+        depth[sel] = np.where(fingers[bins[sel]] & (valid & (z > 0))[None], z[None], 0.0)
+    return mask, rgb, depth
