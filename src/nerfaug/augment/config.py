@@ -46,6 +46,9 @@ class AugmentConfig:
     """Lift a shorter novel object into the fingers at the grasp (needs the original object's height)."""
     original_height_m: float = 0.0
     """Height of the original object in metres for grasp-height alignment (0: read from the erase cache)."""
+    max_downscale: int = 4
+    """Render a frame at up to 1/N resolution (1, 2 or 4) where that is still no coarser than the capture saw the
+    object (nerf.detail: close wrist views); 1 renders every frame at full resolution."""
     never_grasped: bool = False
     """The swapped object is static and never grasped (serve_on_plate's plate): no episode is skipped for lack of a grasp."""
 
@@ -60,6 +63,8 @@ class AugmentConfig:
             raise ValueError(f"augment: --shadow-strength must be in [0, 1], got {self.shadow_strength}")
         if not 0 <= self.jitter < 1:
             raise ValueError(f"augment: --jitter must be in [0, 1), got {self.jitter}")
+        if self.max_downscale not in (1, 2, 4):
+            raise ValueError(f"augment: --max-downscale must be 1, 2 or 4, got {self.max_downscale}")
         for p in [self.dataset, self.erase_cache, *self.objects]:
             if not Path(p).exists():
                 raise FileNotFoundError(f"augment: {p} does not exist")
@@ -78,5 +83,6 @@ class AugmentConfig:
             match_exposure=self.match_exposure,
             align_grasp_height=self.align_grasp_height,
             original_height_m=self.original_height_m or None,
+            max_downscale=self.max_downscale,
             device=self.device,
         )

@@ -81,8 +81,9 @@ def _ensure_gt(demos: Path, root: Path, task: str) -> Path:
     return gt / "no_object"
 
 
-def _ensure_model(cfg: EraseBenchConfig, object_name: str, root: Path) -> tuple[Path, float]:
-    """The original object's NeRF, named after the object (so erase accepts it); returns (path, train seconds)."""
+def _ensure_model(cfg: EraseBenchConfig, object_name: str, root: Path, depth: bool) -> tuple[Path, float]:
+    """The original object's NeRF, named after the object (so erase accepts it); returns (path, train seconds).
+    depth: capture RGB-D (the training then takes its masks from depth; see lab.object_model)."""
     if cfg.original is not None:
         return cfg.original, 0.0
     path = root / "models" / object_name
@@ -95,7 +96,7 @@ def _ensure_model(cfg: EraseBenchConfig, object_name: str, root: Path) -> tuple[
 
     cap = root / "capture"
     if not (cap / "transforms.json").is_file():
-        capture(CaptureConfig(out=cap, object=object_name, overwrite=True))
+        capture(CaptureConfig(out=cap, object=object_name, overwrite=True, depth=depth))
     from nerfaug.inpaint.train import flush_denormals
 
     t0 = time.perf_counter()
@@ -201,7 +202,9 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     demos = _ensure_demos(cfg, task, root)
     gt_root = _ensure_gt(demos, root, task)
     reader = DatasetReader(demos)
-    model, train_s = _ensure_model(cfg, reader.meta.object_name, root)
+    from nerfaug.sim.tasks import get_task
+
+    model, train_s = _ensure_model(cfg, reader.meta.object_name, root, depth=get_task(task).swap_role == "static")
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
                        seed=cfg.seed, static_plate=cfg.static_plate)

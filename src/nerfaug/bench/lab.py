@@ -43,11 +43,11 @@ def record_demos(task: str, obj: str, n: int, seed: int, out: Path, cameras=("wr
     return out
 
 
-def capture_object(obj: str, out: Path, views: int = 100, size: int = 128) -> Path:
+def capture_object(obj: str, out: Path, views: int = 100, size: int = 128, depth: bool = False) -> Path:
     from nerfaug.sim.capture import CaptureConfig, capture
 
     if not (out / "transforms.json").is_file():
-        capture(CaptureConfig(out=out, object=obj, views=views, width=size, height=size, overwrite=True))
+        capture(CaptureConfig(out=out, object=obj, views=views, width=size, height=size, overwrite=True, depth=depth))
     return out
 
 
@@ -76,12 +76,14 @@ def novel_objects(task: str, objects, quick: bool, who: str) -> list[str]:
 
 
 def object_model(out: Path, clock: StageClock, obj: str, views: int, seconds: float, steps: int,
-                 device: str = "cpu") -> tuple[Path, Path]:
+                 device: str = "cpu", depth: bool = False) -> tuple[Path, Path]:
     """Capture and learn `obj` once under out/objects (cached): (capture dir, model dir). The model is named by
-    its folder, which is what augment names its output after."""
+    its folder, which is what augment names its output after. depth: an RGB-D capture, so training takes the
+    object's masks from depth: the benchmarks ask it for the never-grasped objects (plates, a pan, a bowl), which
+    sit flat on the table and which colour alone does not separate from it (the white plate)."""
     cap, mdl = out / "objects" / "captures" / obj, out / "objects" / "models" / obj
     with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
-        capture_object(obj, cap, views, 128)
+        capture_object(obj, cap, views, 128, depth)
     with clock.stage(f"NeRF {obj}", (mdl / "config.json").is_file()):
         train_model(cap, mdl, seconds, device, steps)
     return cap, mdl

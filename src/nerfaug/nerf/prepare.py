@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from nerfaug.data.errors import CaptureError
-from nerfaug.geometry.camera import Intrinsics, rays_cam
+from nerfaug.geometry.camera import Intrinsics, pixel_centers, rays_cam, unproject
 from nerfaug.geometry.se3 import inv_T, make_T, validate_T
 from nerfaug.nerf.render import ray_aabb
 
@@ -93,6 +93,25 @@ class TrainRays:
     rgb: torch.Tensor  # [P, 3] float32 in [0, 1]
     mask: torch.Tensor | None  # [P] float32: 1 object, 0 background, -1 ignore (the mask's boundary band)
     box: torch.Tensor  # [Q] long: indices of the rays that cross the padded field box (the others: background)
+
+
+def masks_from_depth(capture, min_height_m: float = 0.002, grow_px: int = 1) -> np.ndarray:
+    """Object masks of an RGB-D capture: pixels whose depth point lies inside the ROI box and more than
+    `min_height_m` above the support plane (depth 0 = unknown = not the object). uint8 [N, H, W], 255 = object,
+    grown by `grow_px` so that the visual hull never cuts the object's base band (points under the height)."""
+    roi = capture.roi
+    if roi is None or capture.depths is None:
+        raise CaptureError("capture: masks from depth need the capture's 'depths' and its ROI (roi.json)")
+    T_box_world = inv_T(roi.T_world_obj) if roi.T_world_obj is not None else np.eye(4)
+    k = np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8)
+    out = np.zeros(np.shape(capture.depths), np.uint8)
+    for i, (d, intr, T) in enumerate(zip(capture.depths, capture.intrinsics, np.asarray(capture.T_world_cam))):
+        p_cam = unproject(intr, pixel_centers(intr), d)
+        p_w = p_cam @ T[:3, :3].T + T[:3, 3]
+        p_b = p_w @ T_box_world[:3, :3].T + T_box_world[:3, 3]
+        m = (d > 0) & ((p_b >= roi.box_min) & (p_b <= roi.box_max)).all(-1) & (p_w[..., 2] > roi.support_z + min_height_m)
+        out[i] = cv2.dilate(m.astype(np.uint8), k) * 255 if grow_px > 0 else m.astype(np.uint8) * 255
+    return out
 
 
 def training_frame(roi) -> np.ndarray:

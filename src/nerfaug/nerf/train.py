@@ -15,6 +15,7 @@ import torch
 from nerfaug.geometry.se3 import inv_T, make_T
 from nerfaug.nerf import prepare
 from nerfaug.nerf.background import PlaneBackground
+from nerfaug.nerf.detail import capture_pixel_m
 from nerfaug.nerf.field import FieldSpec, TriPlaneField
 from nerfaug.nerf.model import ObjectModel
 from nerfaug.nerf.occupancy import OccupancyGrid
@@ -60,6 +61,11 @@ class ObjectTrainConfig:
     """Use the capture's object masks when it has them (alpha loss + visual hull)."""
     mask_weight: float = 0.1
     """Weight of the alpha-vs-mask loss."""
+    masks_from_depth: bool = True
+    """An RGB-D capture without masks gets them from its depth (points in the ROI box above the support plane;
+    `prepare.masks_from_depth`): what separates a white plate from a white table is its height, not its colour."""
+    depth_mask_height_m: float = 0.002
+    """Height above the support plane (metres) from which a depth point counts as the object."""
     distortion: float = 0.0
     """Weight of the distortion loss (sharp surfaces: fewer samples per ray when rendering)."""
     distortion_late: float = 0.0
@@ -106,6 +112,8 @@ class ObjectTrainConfig:
         need(0 <= self.pose_from < 1 and 0 <= self.distortion_from <= 1 and self.distortion_late >= 0,
              "pose_from must be in [0, 1), distortion_from in [0, 1], distortion_late >= 0")
         need(self.mask_weight >= 0 and self.support_margin >= 0, "mask_weight and support_margin must be >= 0")
+        need(0 <= self.depth_mask_height_m <= 0.05, f"depth_mask_height_m must be in [0, 0.05] m, got "
+             f"{self.depth_mask_height_m}")
         need(self.save_every >= 1, f"save_every must be >= 1, got {self.save_every}")
         self.plane_resolutions = tuple(int(r) for r in self.plane_resolutions)
         FieldSpec(self.plane_resolutions, self.plane_channels, self.hidden, self.sh_degree)  # validates
@@ -273,6 +281,9 @@ def train_object(capture, cfg: ObjectTrainConfig, out_dir: Path | None = None, r
     capture's path, recorded in the model's provenance.
     """
     prepare.check_capture(capture)
+    depth_masks = cfg.masks_from_depth and capture.masks is None and capture.depths is not None
+    if depth_masks:
+        capture = dataclasses.replace(capture, masks=prepare.masks_from_depth(capture, cfg.depth_mask_height_m))
     capture = prepare.resize_capture(capture, cfg.resolution)
     tr = _Trainer(capture, cfg)
     chash = prepare.capture_hash(capture)
@@ -281,7 +292,8 @@ def train_object(capture, cfg: ObjectTrainConfig, out_dir: Path | None = None, r
         load_state(tr, state_dir, chash)
     provenance = {"capture": {"path": source or "", "content_hash": chash,
                               "num_frames": int(len(capture.images)), "train_frames": tr.train_idx.tolist(),
-                              "holdout_frames": tr.test_idx.tolist(), "used_masks": tr.use_masks},
+                              "holdout_frames": tr.test_idx.tolist(), "used_masks": tr.use_masks,
+                              "masks_from_depth": bool(depth_masks)},
                   "train_config": cfg.to_dict()}
     name = (capture.extra_meta or {}).get("object")  # the capture's own label (ours write it), else none
     if isinstance(name, str) and name:
@@ -306,6 +318,10 @@ def train_object(capture, cfg: ObjectTrainConfig, out_dir: Path | None = None, r
     provenance["train"] = {"steps": tr.step_i, "seconds": round(tr.elapsed, 3),
                            "pose_corrections": pose_summary(tr)}
     model = tr.finish(provenance)
+    lo, hi = model.bbox
+    centre = (model.T_world_obj_capture @ np.append(0.5 * (lo + hi), 1.0))[:3]
+    model.provenance["capture"]["pixel_m"] = capture_pixel_m(
+        capture.T_world_cam[tr.train_idx], np.array([capture.intrinsics[i].fx for i in tr.train_idx]), centre)
     if state_dir is not None:
         save_state(tr, state_dir, chash)
         model.save(out_dir)
