@@ -93,6 +93,10 @@ def test_bad_inputs_are_clear(lab, tmp_path):
         _cfg(root, demos, tmp_path / "missing_model", cache)
     with pytest.raises(ValueError, match="must differ from the input"):
         AugmentConfig(dataset=demos, objects=[model], erase_cache=cache, out=demos)
+    with pytest.raises(ValueError, match="max-downscale"):
+        _cfg(root, demos, model, cache, max_downscale=3)
+    with pytest.raises(ValueError, match="finger-depth-bias-m"):
+        _cfg(root, demos, model, cache, finger_depth_bias_m=-0.001)
 
     @dataclasses.dataclass
     class _InMillimetres:
@@ -121,3 +125,32 @@ def test_exposure_gain_scales_the_drawn_object(lab):
     a, b = full["wrist"][solid].astype(float), half["wrist"][solid].astype(float)
     np.testing.assert_allclose(b, a * 0.5, atol=1.0)  # eq. 4 with M = 1: the object's colour, halved
     np.testing.assert_array_equal(off["wrist"], full["wrist"])  # --no-match-exposure ignores the gain
+
+
+def test_finger_depth_bias_decides_who_is_in_front(lab):
+    """Fingers 4 mm nearer than the drawn object stay on top; with the 8 mm plane bias they are 4 mm behind it."""
+    import torch
+
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.augment.render import RenderOptions, render_episode
+    from nerfaug.augment.trajectory import T_obj_cam_per_camera
+    from nerfaug.nerf.model import ObjectModel
+
+    root, demos, model, cache = lab
+    reader, entry = DatasetReader(demos), EraseCache(cache).load(0)
+    ep, m = reader.load(0), ObjectModel.load(model)
+    opts = RenderOptions(noise_t_m=0.0, noise_r_rad=0.0, shadow=False, max_downscale=1)
+    T_oc = T_obj_cam_per_camera(reader.meta, ep, entry["T_world_obj"])["wrist"]
+    intr = reader.meta.cameras[0].intrinsics
+    with torch.no_grad():  # the renderer's own chunks, so every frame's depth is the one render_episode draws with
+        depth = np.concatenate([m.render(intr, torch.tensor(T_oc[s:s + opts.chunk_frames], dtype=torch.float32))[2]
+                                for s in range(0, len(T_oc), opts.chunk_frames)])
+    fingers = dict(entry, mask_gripper={"wrist": np.full(depth.shape, 255, np.uint8)},
+                   depth_gripper={"wrist": np.where(depth > 0, depth - 0.004, 0.0).astype(np.float32)})
+    free = dict(entry, mask_gripper={"wrist": np.zeros(depth.shape, np.uint8)})
+    _, want = render_episode(m, reader.meta, ep, free, opts, 0)
+    _, on_top = render_episode(m, reader.meta, ep, fingers, dataclasses.replace(opts, finger_depth_bias_m=0.0), 0)
+    _, behind = render_episode(m, reader.meta, ep, fingers, dataclasses.replace(opts, finger_depth_bias_m=0.008), 0)
+    assert (want["wrist"] > 127).sum() > 20
+    assert (on_top["wrist"] > 127).sum() == 0
+    np.testing.assert_array_equal(behind["wrist"] > 127, want["wrist"] > 127)

@@ -77,6 +77,20 @@ def _render(T_world_cam: np.ndarray, intr: Intrinsics, with_scene: bool, ss: int
     return rgb.mean(axis=(2, 3)), hit.mean(axis=(2, 3))
 
 
+def depth_map(T_world_cam: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """z-depth [H, W] at the pixel centres of the first surface (sphere or table; inf at the sky). The rays have
+    z_cam = 1, so the ray parameter t is the z-depth."""
+    v, u = np.meshgrid(np.arange(intr.height) + 0.5, np.arange(intr.width) + 0.5, indexing="ij")
+    d = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], -1) @ T_world_cam[:3, :3].T
+    o = np.broadcast_to(T_world_cam[:3, 3], d.shape)
+    oc = o - CENTRE
+    b, c, a = (oc * d).sum(-1), (oc * oc).sum(-1) - RADIUS ** 2, (d * d).sum(-1)
+    disc = b * b - a * c
+    t_sphere = np.where(disc > 0, (-b - np.sqrt(np.maximum(disc, 0))) / a, np.inf)
+    t_table = np.where(d[..., 2] < -1e-9, -o[..., 2] / np.where(d[..., 2] < -1e-9, d[..., 2], -1), np.inf)
+    return np.minimum(np.where(t_sphere > 0, t_sphere, np.inf), t_table)
+
+
 def render_object(T_world_cam: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     """Object-only ground truth: premultiplied rgb [H, W, 3] and alpha [H, W], float in [0, 1]."""
     return _render(T_world_cam, intr, with_scene=False)
@@ -93,7 +107,7 @@ def camera_poses(n: int, seed: int = 0, radius: float = 0.28) -> np.ndarray:
     return np.stack(poses)
 
 
-def make_capture(n: int = 24, size: int = 40, seed: int = 0, masks: bool = True) -> Capture:
+def make_capture(n: int = 24, size: int = 40, seed: int = 0, masks: bool = True, depths: bool = False) -> Capture:
     intr = intrinsics_from_fovy(size, size, 45.0)
     T = camera_poses(n, seed)
     imgs, ms = [], []
@@ -102,4 +116,6 @@ def make_capture(n: int = 24, size: int = 40, seed: int = 0, masks: bool = True)
         imgs.append(np.round(rgb * 255).astype(np.uint8))
         ms.append(np.where(cov >= 0.5, 255, 0).astype(np.uint8))
     roi = ROI(CENTRE - [0.06, 0.06, 0.06], CENTRE + [0.06, 0.06, 0.05], support_z=0.0)
-    return Capture(np.stack(imgs), T, [intr] * n, np.stack(ms) if masks else None, roi=roi)
+    dep = np.stack([depth_map(Ti, intr) for Ti in T]) if depths else None
+    dep = None if dep is None else np.where(np.isfinite(dep), dep, 0.0).astype(np.float32)  # sky: unknown
+    return Capture(np.stack(imgs), T, [intr] * n, np.stack(ms) if masks else None, roi=roi, depths=dep)

@@ -42,6 +42,28 @@ def test_needs_depths_and_an_roi():
         masks_from_depth(Capture(cap.images, cap.T_world_cam, cap.intrinsics, roi=roi))
 
 
+def test_depth_masks_match_the_true_masks_and_reach_training(capture):
+    import nerf_synthetic as S
+    from conftest import tiny_config
+
+    from nerfaug.nerf.evaluate import evaluate_views
+    from nerfaug.nerf.train import train_object
+
+    rgbd = S.make_capture(n=24, size=40, seed=0, masks=False, depths=True)
+    m = masks_from_depth(rgbd, 0.002, grow_px=0) > 0
+    gt = capture.masks > 0
+    assert (m & gt).sum() / (m | gt).sum() > 0.9
+    model = train_object(rgbd, tiny_config())
+    prov = model.provenance["capture"]
+    assert prov["masks_from_depth"] and prov["used_masks"]
+    frames = prov["holdout_frames"]
+    res = evaluate_views(model, capture, frames, tuple(np.stack(x).astype(np.float32) for x in zip(
+        *(S.render_object(capture.T_world_cam[i], capture.intrinsics[i]) for i in frames))))
+    assert res["iou"] > 0.8, res
+    off = train_object(rgbd, tiny_config(masks_from_depth=False, steps=2))
+    assert not off.provenance["capture"]["masks_from_depth"] and not off.provenance["capture"]["used_masks"]
+
+
 def test_lab_white_plate_masks_from_depth_match_its_true_pixels(tmp_path):
     import os
 
