@@ -93,8 +93,6 @@ def test_bad_inputs_are_clear(lab, tmp_path):
         _cfg(root, demos, tmp_path / "missing_model", cache)
     with pytest.raises(ValueError, match="must differ from the input"):
         AugmentConfig(dataset=demos, objects=[model], erase_cache=cache, out=demos)
-    with pytest.raises(ValueError, match="max-downscale"):
-        _cfg(root, demos, model, cache, max_downscale=3)
     with pytest.raises(ValueError, match="finger-depth-bias-m"):
         _cfg(root, demos, model, cache, finger_depth_bias_m=-0.001)
 
@@ -139,7 +137,7 @@ def test_finger_depth_bias_decides_who_is_in_front(lab):
     root, demos, model, cache = lab
     reader, entry = DatasetReader(demos), EraseCache(cache).load(0)
     ep, m = reader.load(0), ObjectModel.load(model)
-    opts = RenderOptions(noise_t_m=0.0, noise_r_rad=0.0, shadow=False, max_downscale=1)
+    opts = RenderOptions(noise_t_m=0.0, noise_r_rad=0.0, shadow=False)
     T_oc = T_obj_cam_per_camera(reader.meta, ep, entry["T_world_obj"])["wrist"]
     intr = reader.meta.cameras[0].intrinsics
     with torch.no_grad():  # the renderer's own chunks, so every frame's depth is the one render_episode draws with

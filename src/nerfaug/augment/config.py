@@ -46,9 +46,6 @@ class AugmentConfig:
     """Lift a shorter novel object into the fingers at the grasp (needs the original object's height)."""
     original_height_m: float = 0.0
     """Height of the original object in metres for grasp-height alignment (0: read from the erase cache)."""
-    max_downscale: int = 4
-    """Render a frame at up to 1/N resolution (1, 2 or 4) where that is still no coarser than the capture saw the
-    object (nerf.detail: close wrist views); 1 renders every frame at full resolution."""
     finger_depth_bias_m: float = 0.008
     """Added to the erase cache's finger depth (the pads' inner planes) before the depth test: the camera sees the
     pads' faces beyond those planes (8.5 mm on the lab's gripper, tests/segment/test_fingers.py; measured 0 to
@@ -69,8 +66,6 @@ class AugmentConfig:
             raise ValueError(f"augment: --jitter must be in [0, 1), got {self.jitter}")
         if not 0 <= self.finger_depth_bias_m <= 0.05:
             raise ValueError(f"augment: --finger-depth-bias-m must be in [0, 0.05] m, got {self.finger_depth_bias_m}")
-        if self.max_downscale not in (1, 2, 4):
-            raise ValueError(f"augment: --max-downscale must be 1, 2 or 4, got {self.max_downscale}")
         for p in [self.dataset, self.erase_cache, *self.objects]:
             if not Path(p).exists():
                 raise FileNotFoundError(f"augment: {p} does not exist")
@@ -89,7 +84,6 @@ class AugmentConfig:
             match_exposure=self.match_exposure,
             align_grasp_height=self.align_grasp_height,
             original_height_m=self.original_height_m or None,
-            max_downscale=self.max_downscale,
             finger_depth_bias_m=self.finger_depth_bias_m,
             device=self.device,
         )

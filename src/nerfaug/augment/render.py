@@ -12,7 +12,6 @@ from nerfaug.augment import model_info
 from nerfaug.augment.trajectory import camera_poses
 from nerfaug.geometry import pose_chain
 from nerfaug.geometry.se3 import inv_T, make_T
-from nerfaug.nerf.detail import model_pixel_m, render_detail_limited
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,7 +26,6 @@ class RenderOptions:
     match_exposure: bool = True
     align_grasp_height: bool = False
     original_height_m: float | None = None
-    max_downscale: int = 4
     finger_depth_bias_m: float = 0.008
     chunk_frames: int = 16
     device: str = "cpu"
@@ -104,8 +102,7 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain
     for s in range(0, T, opts.chunk_frames):
         e = min(T, s + opts.chunk_frames)
         with torch.no_grad():
-            rgb, alpha, depth = render_detail_limited(model, intr, torch.tensor(T_oc[s:e], dtype=torch.float32, device=dev),
-                                                      model_pixel_m(model), opts.max_downscale)
+            rgb, alpha, depth = model.render(intr, torch.tensor(T_oc[s:e], dtype=torch.float32, device=dev))
         rgb = rgb.to(dev, torch.float32)
         if gain is not None:  # the light the original object was under in this frame (erase's exposure gain)
             rgb = rgb * torch.as_tensor(np.asarray(gain[s:e], np.float32), device=dev)[:, None, None, None]

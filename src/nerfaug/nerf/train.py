@@ -15,7 +15,6 @@ import torch
 from nerfaug.geometry.se3 import inv_T, make_T
 from nerfaug.nerf import prepare
 from nerfaug.nerf.background import PlaneBackground
-from nerfaug.nerf.detail import capture_pixel_m
 from nerfaug.nerf.field import FieldSpec, TriPlaneField
 from nerfaug.nerf.model import ObjectModel
 from nerfaug.nerf.occupancy import OccupancyGrid
@@ -318,10 +317,6 @@ def train_object(capture, cfg: ObjectTrainConfig, out_dir: Path | None = None, r
     provenance["train"] = {"steps": tr.step_i, "seconds": round(tr.elapsed, 3),
                            "pose_corrections": pose_summary(tr)}
     model = tr.finish(provenance)
-    lo, hi = model.bbox
-    centre = (model.T_world_obj_capture @ np.append(0.5 * (lo + hi), 1.0))[:3]
-    model.provenance["capture"]["pixel_m"] = capture_pixel_m(
-        capture.T_world_cam[tr.train_idx], np.array([capture.intrinsics[i].fx for i in tr.train_idx]), centre)
     if state_dir is not None:
         save_state(tr, state_dir, chash)
         model.save(out_dir)
