@@ -86,7 +86,8 @@ def test_roi_override_file_is_used(written, tmp_path):
 
 @pytest.mark.parametrize("kw,match", [({"steps": 0}, "steps"), ({"holdout_every": 1}, "holdout_every"),
                                       ({"batch_points": 10}, "batch_points"), ({"sh_degree": 3}, "sh_degree"),
-                                      ({"device": "nonsense"}, "nonsense")])
+                                      ({"device": "nonsense"}, "nonsense"),
+                                      ({"depth_mask_height_m": -0.001}, "depth_mask_height_m")])
 def test_bad_config(kw, match):
     with pytest.raises((ValueError, RuntimeError), match=match):
         ObjectTrainConfig(**kw)

@@ -37,6 +37,10 @@ class TrainArgs:
     """Torch device."""
     use_masks: bool = True
     """Use the capture's masks when it has them."""
+    masks_from_depth: bool = True
+    """An RGB-D capture without masks: take them from depth (ROI box points above the support plane)."""
+    depth_mask_height_m: float = 0.002
+    """Height above the support plane (metres) from which a depth point is the object."""
     pose_refine: bool = True
     """Learn per-frame camera corrections."""
     resume: bool = True
@@ -59,7 +63,8 @@ def train(args: Annotated[TrainArgs, tyro.conf.OmitArgPrefixes]) -> Path:
     if capture.roi is None:
         raise SystemExit(f"nerfaug object train: {args.capture} has no roi.json; pass --roi ROI.json")
     cfg = ObjectTrainConfig(steps=args.steps, seconds=args.seconds, resolution=args.resolution, seed=args.seed,
-                            device=args.device, use_masks=args.use_masks, pose_refine=args.pose_refine)
+                            device=args.device, use_masks=args.use_masks, pose_refine=args.pose_refine,
+                            masks_from_depth=args.masks_from_depth, depth_mask_height_m=args.depth_mask_height_m)
     model = train_object(capture, cfg, args.out, resume=args.resume, source=str(Path(args.capture).resolve()))
     lo, hi = model.bbox
     print(f"object model -> {args.out}  extent {np.round(hi - lo, 4).tolist()} m, "
