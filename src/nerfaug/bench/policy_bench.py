@@ -180,8 +180,9 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
     if "nerfaug" in cfg.rows:
         aug = d / "augmented" / novel
         _drop_stale(d, "augmented", "nerfaug", novel, models[novel][1])
-        with clock.stage(f"{task.name}: augment {novel}", _augmented_complete(aug, n)):
-            out["nerfaug"] = _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
+        done = _augmented_complete(aug, n)  # complete: kept as made (augment's resume would refuse newer defaults)
+        with clock.stage(f"{task.name}: augment {novel}", done):
+            out["nerfaug"] = aug if done else _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
                 d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device)[0])
     if "paste2d" in cfg.rows:
         paste = d / "paste2d" / novel
