@@ -109,7 +109,8 @@ def masks_from_depth(capture, min_height_m: float = 0.002, grow_px: int = 1) -> 
         p_cam = unproject(intr, pixel_centers(intr), d)
         p_w = p_cam @ T[:3, :3].T + T[:3, 3]
         p_b = p_w @ T_box_world[:3, :3].T + T_box_world[:3, 3]
-        m = (d > 0) & ((p_b >= roi.box_min) & (p_b <= roi.box_max)).all(-1) & (p_w[..., 2] > roi.support_z + min_height_m)
+        in_box = ((p_b >= roi.box_min) & (p_b <= roi.box_max)).all(-1)
+        m = (d > 0) & in_box & (p_w[..., 2] > roi.support_z + min_height_m)
         out[i] = cv2.dilate(m.astype(np.uint8), k) * 255 if grow_px > 0 else m.astype(np.uint8) * 255
     return out
 
