@@ -66,3 +66,11 @@ def test_color_jitter_identity_and_hue_rotation():
     torch.testing.assert_close(C.color_jitter(red, 1.0, 1.0, 1.0, 1 / 3), torch.tensor([[0.0, 1.0, 0.0]]), atol=1e-6, rtol=0)
     y = C.color_jitter(x, 1.5, 1.3, 0.2, 0.1)
     assert float(y.min()) >= 0 and float(y.max()) <= 1
+
+
+def test_occluder_depth_bias_moves_the_fingers_back():
+    occ = torch.tensor([[[1.0, 1.0, 1.0]]])
+    occ_depth = torch.tensor([[[0.10, 0.10, 0.0]]])
+    obj_depth = torch.tensor([[[0.099, 0.12, 0.05]]])  # 1 mm nearer | 2 cm behind | the palm (unknown depth)
+    got = C.occluder_in_front(occ, occ_depth, obj_depth, bias_m=0.008)  # fingers read at 10.8 cm
+    np.testing.assert_array_equal(got.numpy(), [[[0.0, 1.0, 1.0]]])

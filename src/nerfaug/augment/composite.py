@@ -23,13 +23,13 @@ def composite(
 
 
 def occluder_in_front(occluder: torch.Tensor, occluder_depth: torch.Tensor, object_depth: torch.Tensor,
-                      margin_m: float = 0.002) -> torch.Tensor:
+                      margin_m: float = 0.002, bias_m: float = 0.0) -> torch.Tensor:
     """The occluder [B, H, W] less where the object's surface is nearer than the occluder by `margin_m` (a novel
     object wider than the original covers the fingers that showed beside it). occluder_depth [B, H, W] metres,
     0 = unknown (always in front); object_depth [B, H, W] metres, 0 where the object is not drawn. The fingers'
-    depth (`segment.fingers.finger_layers`, on the pads' inner planes) reads ~8 mm near in the lab; render adds
-    `finger_depth_bias_m` before this test."""
-    behind = (occluder_depth > 0) & (object_depth > 0) & (object_depth < occluder_depth - margin_m)
+    depth (`segment.fingers.finger_layers`, on the pads' inner planes) reads ~8 mm near in the lab: `bias_m` is
+    added to every known occluder depth (augment's --finger-depth-bias-m)."""
+    behind = (occluder_depth > 0) & (object_depth > 0) & (object_depth < occluder_depth + bias_m - margin_m)
     return occluder * (~behind).to(occluder.dtype)
 
 

@@ -111,9 +111,8 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain
         bg = torch.from_numpy(bg_u8[s:e]).to(dev).float() / 255.0
         occ = None if occ_u8 is None else torch.from_numpy(occ_u8[s:e]).to(dev).float() / 255.0
         if occ is not None and occ_depth is not None:
-            d_occ = torch.from_numpy(occ_depth[s:e].astype(np.float32)).to(dev)
-            d_occ = torch.where(d_occ > 0, d_occ + opts.finger_depth_bias_m, d_occ)
-            occ = C.occluder_in_front(occ, d_occ, depth.to(dev))
+            occ = C.occluder_in_front(occ, torch.from_numpy(occ_depth[s:e].astype(np.float32)).to(dev), depth.to(dev),
+                                      bias_m=opts.finger_depth_bias_m)
         if opts.shadow:
             sh = C.contact_shadow(K_inv, torch.tensor(T_wc[s:e], device=dev), torch.tensor(T_wo[s:e], device=dev),
                                   intr.height, intr.width, support_z, half_xy, strength=opts.shadow_strength)

@@ -83,7 +83,7 @@ def _ensure_gt(demos: Path, root: Path, task: str) -> Path:
 
 def _ensure_model(cfg: EraseBenchConfig, object_name: str, root: Path, depth: bool) -> tuple[Path, float]:
     """The original object's NeRF, named after the object (so erase accepts it); returns (path, train seconds).
-    depth: capture RGB-D (the training then takes its masks from depth; see lab.object_model)."""
+    depth: capture RGB-D (see lab.capture_depth)."""
     if cfg.original is not None:
         return cfg.original, 0.0
     path = root / "models" / object_name
@@ -92,11 +92,9 @@ def _ensure_model(cfg: EraseBenchConfig, object_name: str, root: Path, depth: bo
     from nerfaug.data.capture import read_capture
     from nerfaug.nerf.model import ObjectModel
     from nerfaug.nerf.train import ObjectTrainConfig, train_object
-    from nerfaug.sim.capture import CaptureConfig, capture
+    from nerfaug.bench.lab import capture_object
 
-    cap = root / "capture"
-    if not (cap / "transforms.json").is_file():
-        capture(CaptureConfig(out=cap, object=object_name, overwrite=True, depth=depth))
+    cap = capture_object(object_name, root / "capture", depth=depth)
     from nerfaug.inpaint.train import flush_denormals
 
     t0 = time.perf_counter()
@@ -202,9 +200,9 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     demos = _ensure_demos(cfg, task, root)
     gt_root = _ensure_gt(demos, root, task)
     reader = DatasetReader(demos)
-    from nerfaug.sim.tasks import get_task
+    from nerfaug.bench.lab import capture_depth
 
-    model, train_s = _ensure_model(cfg, reader.meta.object_name, root, depth=get_task(task).swap_role == "static")
+    model, train_s = _ensure_model(cfg, reader.meta.object_name, root, capture_depth(task))
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
                        seed=cfg.seed, static_plate=cfg.static_plate)

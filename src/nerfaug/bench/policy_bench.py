@@ -256,7 +256,7 @@ def _run_task(cfg, clock, task_name: str) -> dict:
     models = {}
     if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
         models = {o: lab.object_model(cfg.out, clock, o, cfg.views, cfg.nerf_seconds, cfg.nerf_steps, cfg.device,
-                                      depth=task.swap_role == "static") for o in [task.original, *novel]}
+                                      lab.capture_depth(task_name)) for o in [task.original, *novel]}
         meta = d / "erase" / "erase.json"
         doc = json.loads(meta.read_text()) if meta.is_file() else {}
         done = doc.get("complete") and doc.get("version") == ERASE_CACHE_VERSION
