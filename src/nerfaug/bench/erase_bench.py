@@ -89,10 +89,10 @@ def _ensure_model(cfg: EraseBenchConfig, object_name: str, root: Path, depth: bo
     path = root / "models" / object_name
     if (path / "model.safetensors").is_file():
         return path, 0.0
+    from nerfaug.bench.lab import capture_object
     from nerfaug.data.capture import read_capture
     from nerfaug.nerf.model import ObjectModel
     from nerfaug.nerf.train import ObjectTrainConfig, train_object
-    from nerfaug.bench.lab import capture_object
 
     cap = capture_object(object_name, root / "capture", depth=depth)
     from nerfaug.inpaint.train import flush_denormals
