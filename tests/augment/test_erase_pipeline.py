@@ -4,6 +4,7 @@ bad inputs. The original object is an analytic box model (the same interface as 
 import json
 from pathlib import Path
 
+import cv2
 import h5py
 import numpy as np
 import pytest
@@ -301,3 +302,48 @@ def test_roi_prompt_through_the_pose_chain(demos, tmp_path):
     for bad in (0.2, float("nan")):  # millimetres meant, metres given; or no number
         with pytest.raises(ValueError, match="finger-plane-offset-m"):
             EraseConfig(dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0), roi_max=(1, 1, 1), finger_plane_offset_m=bad)
+
+
+def _static_episode(seed: int, T: int = 10):
+    """A never-grasped box seen while the camera descends; from frame T//2, while the box fills 60+ px, a green
+    6x6 px item lies on it. -> episode, the item's pixels, those off the box's 1-px rim."""
+    ep, tr = _episode(seed, T)
+    T_wo = np.repeat(ep.T_world_obj0[None], T, 0)
+    hit, _ = _box_hit(INTR, se3.inv_T(T_wo) @ (ep.T_world_gripper @ T_GRIPPER_CAM))
+    frames, item = tr["empty"].copy(), np.zeros((T, H, W), bool)
+    frames[hit] = (215, 25, 25)
+    for t in [t for t in range(T // 2, T) if hit[t].sum() >= 60]:
+        v, u = np.nonzero(hit[t])
+        cv, cu = int(v.mean()), int(u.mean())
+        item[t, cv - 3:cv + 3, cu - 3:cu + 3] = True
+    item &= hit
+    inner = item & np.stack([cv2.erode(h.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0 for h in hit])
+    frames[item] = (30, 160, 60)
+    frames[tr["fingers"]] = (40, 40, 45)
+    opening = np.full(T, 0.085)
+    actions = np.zeros((T, 7), np.float32)
+    return Episode({"wrist": frames}, ep.T_world_gripper, opening, actions, ep.T_world_obj0, True, seed), item, inner
+
+
+def test_never_grasped_object_keeps_what_lies_on_it(tmp_path, monkeypatch):
+    meta = DatasetMeta("plate", "cube", 10.0, 0.0, [CameraSpec("wrist", INTR, "wrist", T_gripper_cam=T_GRIPPER_CAM)])
+    w = DatasetWriter(tmp_path / "demos", meta)
+    items = {w.add(ep): (item, inner) for ep, item, inner in (_static_episode(s) for s in (0, 1))}
+    model = tmp_path / "cube_model"
+    model.mkdir()
+    (model / "config.json").write_text("{}")
+    monkeypatch.setattr(erase, "load_original", lambda path, meta, cfg: BoxModel())
+    reader = DatasetReader(tmp_path / "demos")
+    run_erase(_cfg(tmp_path / "demos", model, tmp_path / "on", never_grasped=True))
+    run_erase(_cfg(tmp_path / "demos", model, tmp_path / "off", never_grasped=True, front_min_px=0))
+    on, off = EraseCache(tmp_path / "on"), EraseCache(tmp_path / "off")
+    for i, (item, inner) in items.items():
+        assert inner.sum() >= 2 * 25
+        e, src = on.load(i), reader.load(i).frames["wrist"]
+        kept = e["mask_gripper"]["wrist"] > 127
+        assert (kept & inner).sum() / inner.sum() > 0.9  # in front: the compositor keeps it over a novel object
+        assert ((e["mask_object"]["wrist"] > 127) & item).sum() / item.sum() < 0.1
+        assert np.array_equal(e["object_free"]["wrist"][kept & item], src[kept & item])  # left as it was
+        assert not e["depth_gripper"]["wrist"][kept & item].any()  # no depth known: always in front
+        erased = off.load(i)["mask_object"]["wrist"] > 127
+        assert (erased & item).sum() / item.sum() > 0.9  # without the test it is erased with the box

@@ -31,6 +31,19 @@ def test_config_errors_say_what_to_fix():
         pb.PolicyBenchConfig(tasks=("lift_up_high",), objects=("lift_up_high:orange_juice",))
     with pytest.raises(ValueError, match="does not exist"):
         pb.PolicyBenchConfig(augment_bench_json=Path("/nonexistent/augment_bench.json"))
+    with pytest.raises(ValueError, match="--cameras must be distinct names from wrist static"):
+        pb.PolicyBenchConfig(cameras=("wrist", "top"))
+
+
+def test_settings_of_an_older_run_are_checked_field_by_field(tmp_path):
+    cfg = pb.PolicyBenchConfig(out=tmp_path)
+    old = {k: getattr(cfg, k) for k in pb.PRODUCT_FIELDS if k != "cameras"}  # written before --cameras existed
+    (tmp_path / "settings.json").write_text(json.dumps(old))
+    pb._check_settings(cfg)  # a missing field is its default: the old products stay usable
+    assert json.loads((tmp_path / "settings.json").read_text())["cameras"] == ["wrist"]
+    pb._check_settings(cfg)  # tuples compare equal to their JSON lists
+    with pytest.raises(ValueError, match="other settings.*cameras"):
+        pb._check_settings(pb.PolicyBenchConfig(out=tmp_path, cameras=("wrist", "static")))
 
 
 def test_quick_and_object_filters():

@@ -159,7 +159,7 @@ def _stage_ok(path: Path) -> dict | None:
 def _save_stage(path: Path, st: dict) -> None:
     arrays = {"T_world_obj": st["T_world_obj"], "grasp_events_json": np.array(json.dumps(events_to_json(st["grasp_events"])))}
     for cam, m in st["mask"].items():
-        arrays[f"mask/{cam}"], arrays[f"explained/{cam}"], arrays[f"gain/{cam}"] = m, st["explained"][cam], st["gain"][cam]
+        arrays[f"mask/{cam}"], arrays[f"front/{cam}"], arrays[f"gain/{cam}"] = m, st["front"][cam], st["gain"][cam]
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, **arrays)
@@ -169,7 +169,7 @@ def _save_stage(path: Path, st: dict) -> None:
 def _unpack_stage(d: dict, meta) -> dict:
     return {"T_world_obj": d["T_world_obj"], "grasp_events": d["grasp_events"],
             "mask": {c.name: d[f"mask/{c.name}"] for c in meta.cameras},
-            "explained": {c.name: d[f"explained/{c.name}"] for c in meta.cameras},
+            "front": {c.name: d[f"front/{c.name}"] for c in meta.cameras},
             "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras}}
 
 
@@ -331,7 +331,7 @@ def _collect(reader: DatasetReader, root: Path, meta, cfg, max_frames_per_cam: i
 
     total = sum(reader.length(i) for i in reader.indices)
     stride = max(cfg.bg_frame_stride, int(np.ceil(total / max_frames_per_cam)))
-    samples = {c.name: {"frames": [], "opening": [], "mask": [], "explained": [], "T_world_cam": []}
+    samples = {c.name: {"frames": [], "opening": [], "mask": [], "front": [], "T_world_cam": []}
                for c in meta.cameras}
     rng = np.random.default_rng(cfg.seed)
     for i in reader.indices:
@@ -347,6 +347,6 @@ def _collect(reader: DatasetReader, root: Path, meta, cfg, max_frames_per_cam: i
             s["frames"].append(ep.frames[c.name][pick])
             s["opening"].append(ep.gripper_opening[pick])
             s["mask"].append(st["mask"][c.name][pick])
-            s["explained"].append(st["explained"][c.name][pick])
+            s["front"].append(st["front"][c.name][pick])
             s["T_world_cam"].append(poses[c.name][pick])
     return samples

@@ -21,7 +21,7 @@ NOT_IN_KEY = ("dataset", "out", "device", "threads", "rebuild", "original", "pro
 STAGE_FIELDS = {
     "masks": ("roi_min", "roi_max", "sam_model_type", "grasp_signal", "close_below_m", "open_above_m",
               "attach_radius_m", "settle_on_release", "never_grasped", "sigma_t_m", "sigma_r_rad", "held_sigma_scale",
-              "max_band_px", "grabcut_iters", "allow_other_object"),
+              "max_band_px", "grabcut_iters", "front_min_px", "allow_other_object"),
     "occluders": ("gripper_bins", "gripper_change_threshold", "gripper_max_changed_fraction", "bg_frame_stride", "seed"),
     "background": ("fill", "bg_iters", "bg_rays", "bg_samples", "bg_height_m", "bg_max_extent_m"),
 }
@@ -75,6 +75,12 @@ class EraseConfig:
     """Cap on GrabCut's band half-width in pixels."""
     grabcut_iters: int = MaskOptions.grabcut_iters
     """GrabCut iterations per frame (0: keep the rendered silhouette)."""
+    front_min_px: int = 20
+    """Never-grasped objects: blobs of at least this many pixels inside the rendered silhouette whose colour the
+    model explains not even as a shade of it (`segment.object_masks.front_of_object`: the pear set on the plate,
+    the held pear over it) are in front of the object: kept in the object-free frame and stored with the
+    occluders, so augment draws them over the novel object. 0: off. Grasped objects never use it (their
+    model's render under grasp slip leaves too many of their own pixels unexplained)."""
     fill_grow_px: int = 2
     """The filled region is the object mask grown by this many pixels (covers its soft edge and shadow line)."""
     gripper_bins: int = GripperMaskConfig.n_bins
@@ -155,7 +161,7 @@ class EraseConfig:
 
     def mask_options(self) -> MaskOptions:
         return MaskOptions(self.sigma_t_m, self.sigma_r_rad, self.held_sigma_scale, max_band_px=self.max_band_px,
-                           grabcut_iters=self.grabcut_iters)
+                           grabcut_iters=self.grabcut_iters, front_min_px=self.front_min_px if self.never_grasped else 0)
 
     def gripper_options(self) -> GripperMaskConfig:
         return GripperMaskConfig(n_bins=self.gripper_bins, change_threshold=self.gripper_change_threshold,

@@ -37,25 +37,26 @@ def held_mask(events, T: int) -> np.ndarray:
 
 def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, prompts: dict | None = None,
                   sam=None) -> dict:
-    """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "explained": {cam: uint8 {0, 1}},
+    """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "front": {cam: uint8 {0, 1}} (in front of the
+    object: `front_of_object`, never-grasped objects only),
     "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model)}."""
     where = f"episode {i}"
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
-    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "explained": {}, "gain": {}}
+    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
         T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
         if model is not None:
-            m, expl, gain = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
+            m, front, gain = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
                                              device=cfg.device)
         else:
             gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
                               f"{where}, camera {cam.name!r}")
-            expl = (m > 127).astype(np.uint8)
-        out["mask"][cam.name], out["explained"][cam.name], out["gain"][cam.name] = m, expl, gain
+            front = np.zeros(m.shape, np.uint8)
+        out["mask"][cam.name], out["front"][cam.name], out["gain"][cam.name] = m, front, gain
     return out
 
 
@@ -80,7 +81,7 @@ def _prompt_masks(frames, intr, T_oc, cfg, prompt, sam, where: str) -> np.ndarra
 
 
 def fit_occluders(meta, samples: dict, cfg) -> dict:
-    """samples {cam: {"frames": [uint8 [n, H, W, 3]], "opening": [[n]], "mask": [uint8], "explained": [uint8]}}
+    """samples {cam: {"frames": [uint8 [n, H, W, 3]], "opening": [[n]], "mask": [uint8], "front": [uint8]}}
     -> {cam: GripperModel (wrist) or (plate uint8 [H, W, 3], valid bool [H, W]) (static)}."""
     out = {}
     for cam in meta.cameras:
@@ -117,6 +118,7 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
         opening = np.concatenate(s["opening"])
         occ = occluder_masks(cam, occluders[cam.name], frames, opening, mask, cfg)
         bad = np.stack([cv2.dilate((m > 0).astype(np.uint8), _disk(3)) for m in mask]) | (occ > 0)
+        bad |= np.concatenate(s["front"]) > 0  # things in front of the object come and go (a pear carried over it)
         d = unit_rays_cam(cam.intrinsics)
         dirs[cam.name] = d
         T_wc = np.concatenate(s["T_world_cam"])
@@ -148,8 +150,9 @@ def _fill_nerf(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.nd
 
 
 def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
-    """-> the cache entry of one episode: object_free, mask_object, mask_gripper, depth_gripper (the visible fingers'
-    z-depth in metres, 0 where not known: always in front), exposure_gain per camera, pose chain."""
+    """-> the cache entry of one episode: object_free, mask_object, mask_gripper (everything in front of the object:
+    fingers or robot, and the stage's `front` pixels), depth_gripper (the visible fingers' z-depth in metres, 0
+    where not known: always in front), exposure_gain per camera, pose chain."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
              "object_free": {}, "mask_object": {}, "mask_gripper": {}, "depth_gripper": {},
@@ -157,6 +160,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
     for cam in meta.cameras:
         frames = ep.frames[cam.name]
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg)
+        front = stage["front"][cam.name] > 0
+        occ = np.where(front, 255, occ).astype(np.uint8)
         mask = np.where(occ > 0, 0, stage["mask"][cam.name]).astype(np.uint8)
         k = _disk(cfg.fill_grow_px) if cfg.fill_grow_px > 0 else np.ones((1, 1), np.uint8)
         region = np.stack([cv2.dilate((m > 127).astype(np.uint8), k) for m in mask]) & (occ == 0)
@@ -183,7 +188,7 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask
         entry["mask_gripper"][cam.name] = occ.astype(np.uint8)
-        entry["depth_gripper"][cam.name] = np.where(occ > 0, depth, 0.0).astype(np.float16)
+        entry["depth_gripper"][cam.name] = np.where((occ > 0) & ~front, depth, 0.0).astype(np.float16)
     return entry
 
 

@@ -193,6 +193,7 @@ def _summary(per_ep: list[dict]) -> dict:
 def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     from nerfaug.augment.erase import EraseCache, EraseConfig, run_erase
     from nerfaug.data.episodes import DatasetReader
+    from nerfaug.sim.tasks import get_task
 
     root = Path(cfg.out) / task
     root.mkdir(parents=True, exist_ok=True)
@@ -205,7 +206,7 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     model, train_s = _ensure_model(cfg, reader.meta.object_name, root, capture_depth(task))
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
-                       seed=cfg.seed, static_plate=cfg.static_plate)
+                       seed=cfg.seed, static_plate=cfg.static_plate, never_grasped=get_task(task).swap_role == "static")
     res = run_erase(ecfg)
     cache = EraseCache(root / "cache")
     cache.check_matches(reader)

@@ -39,7 +39,7 @@ from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, la
 
 ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
 # The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
-PRODUCT_FIELDS = ("episodes", "views", "nerf_seconds", "nerf_steps", "policy_steps", "policy_budget_s", "image_size",
+PRODUCT_FIELDS = ("episodes", "cameras", "views", "nerf_seconds", "nerf_steps", "policy_steps", "policy_budget_s", "image_size",
                   "color_jitter", "mix", "fast_erase", "seed")
 
 
@@ -57,6 +57,8 @@ class PolicyBenchConfig:
     """Methods (table rows) to train and evaluate, a subset of: default nerfaug paste2d colour oracle."""
     episodes: int = 20
     """Expert demos of the original object per task (and of each novel object, for Oracle)."""
+    cameras: tuple[str, ...] = ("wrist",)
+    """Cameras the demos are recorded with, and so what erase, augment and every policy see (wrist, static)."""
     trials: int = 20
     """Evaluation trials per policy and object (>= 1; the issue asks for >= 20 per cell)."""
     views: int = 100
@@ -102,6 +104,9 @@ class PolicyBenchConfig:
         from nerfaug.sim.tasks import get_task
 
         self.tasks, self.objects, self.rows = tuple(self.tasks), tuple(self.objects), tuple(self.rows)
+        self.cameras = tuple(self.cameras)
+        if not self.cameras or len(set(self.cameras)) != len(self.cameras) or set(self.cameras) - {"wrist", "static"}:
+            raise ValueError(f"bench policy: --cameras must be distinct names from wrist static, got {self.cameras}")
         if not self.tasks:
             raise ValueError("bench policy: give at least one --tasks")
         for t in self.tasks:
@@ -194,7 +199,7 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
         demos = d / "oracle_demos" / novel
         with clock.stage(f"{task.name}: record oracle {novel}", _n_episodes(demos) >= n):
             out["oracle"] = _try(errors, f"oracle/{novel}",
-                                 lambda: lab.record_demos(task.name, novel, n, cfg.seed, demos))
+                                 lambda: lab.record_demos(task.name, novel, n, cfg.seed, demos, cfg.cameras))
     return out
 
 
@@ -252,7 +257,7 @@ def _run_task(cfg, clock, task_name: str) -> dict:
 
     task, d, novel, errors = get_task(task_name), cfg.out / task_name, cfg.novel_for(task_name), {}
     with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
-        lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos")
+        lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras)
     models = {}
     if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
         models = {o: lab.object_model(cfg.out, clock, o, cfg.views, cfg.nerf_seconds, cfg.nerf_steps, cfg.device,
@@ -291,8 +296,10 @@ def _strip(cfg, d: Path, novel: str, data: dict) -> dict:
 
 # ---------------------------------------------------------------------------------------------- the run
 def _check_settings(cfg) -> None:
-    path, now = cfg.out / "settings.json", {k: getattr(cfg, k) for k in PRODUCT_FIELDS}
+    path, now = cfg.out / "settings.json", json.loads(json.dumps({k: getattr(cfg, k) for k in PRODUCT_FIELDS}))
     old = json.loads(path.read_text()) if path.is_file() else now
+    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
+    old = {k: old.get(k, json.loads(json.dumps(defaults[k]))) for k in now}  # a field added since: its default
     diff = {k: (old.get(k), v) for k, v in now.items() if old.get(k) != v}
     if diff:
         raise ValueError(f"bench policy: {cfg.out} holds products made with other settings {diff} (old, new); "

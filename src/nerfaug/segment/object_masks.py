@@ -38,12 +38,21 @@ class MaskOptions:
     render's: what is still in a wrist view and not explained is in front of the object (the fingers)."""
     chunk_frames: int = 16
     """Frames rendered per model call."""
+    front_min_px: int = 0
+    """> 0: blobs of at least this many pixels inside the silhouette that the render explains not even as a
+    shade of itself are something in front of the object (the pear on serve_on_plate's plate): cut out of the
+    mask and returned as occluders. 0: off (for objects whose model is exact enough: never-grasped ones)."""
+    front_threshold: float = 0.16
+    """Largest per-channel colour error (of 1.0), after the best shade factor, a pixel of the object may have."""
 
     def __post_init__(self) -> None:
         if min(self.sigma_t_m, self.sigma_r_rad) < 0 or self.held_sigma_scale < 1 or self.n_sigma <= 0:
             raise ValueError("MaskOptions: sigmas >= 0, held_sigma_scale >= 1 and n_sigma > 0 are required")
         if self.grabcut_iters < 0 or self.chunk_frames < 1 or self.max_band_px < 1:
             raise ValueError("MaskOptions: grabcut_iters >= 0, chunk_frames >= 1, max_band_px >= 1 are required")
+        if self.front_min_px < 0 or not 0 < self.front_threshold <= 1:
+            raise ValueError(f"MaskOptions: front_min_px >= 0 (0 = off) and front_threshold in (0, 1] are required, "
+                             f"got {self.front_min_px}, {self.front_threshold}")
         if not 0 < self.explain_threshold <= 1:
             raise ValueError(f"MaskOptions.explain_threshold must be in (0, 1], got {self.explain_threshold}")
 
@@ -95,17 +104,56 @@ def exposure_gain(frames: np.ndarray, rgb: np.ndarray, alpha: np.ndarray, min_pi
     return np.clip(smooth, *GAIN_RANGE).astype(np.float32)
 
 
+SHADE_RANGE = (0.3, 1.25)  # observed / rendered luminance a shadow or a highlight on the object can explain
+
+
+def front_of_object(frames: np.ndarray, rgb: np.ndarray, alpha: np.ndarray, threshold: float,
+                    min_px: int) -> np.ndarray:
+    """Pixels in front of the object -> uint8 [T, H, W] {0, 1}: inside its silhouette (alpha >= 0.5, eroded 1 px so
+    the rim's blend with the background never counts), unexplained by the render even as a shade of it, in blobs
+    of at least `min_px` pixels after a 3x3 opening (not grown back: the thing's anti-aliased rim is then erased
+    with the object, which costs less than leaving a ring of the object around it).
+
+    'A shade of it': with k = observed / rendered luminance, the pixel is explained when k is in SHADE_RANGE and
+    |observed - k * rendered| <= threshold * 255 in every channel. A shadow (the arm's, over a white plate) keeps
+    the colour's direction and passes; a different object (an olive pear on it) does not, whatever its brightness.
+    """
+    import cv2
+
+    w = np.array([0.299, 0.587, 0.114], np.float32)
+    k3 = np.ones((3, 3), np.uint8)
+    out = np.zeros(alpha.shape, np.uint8)
+    for t in range(len(alpha)):
+        sil = (alpha[t] >= 0.5).astype(np.uint8)
+        if not sil.any():
+            continue
+        o, r = frames[t].astype(np.float32), rgb[t].astype(np.float32)
+        k = (o @ w + 1.0) / (r @ w + 1.0)
+        resid = np.abs(o - np.clip(k, *SHADE_RANGE)[..., None] * r).max(axis=-1)
+        bad = (resid > threshold * 255) | (k < SHADE_RANGE[0]) | (k > SHADE_RANGE[1])
+        u = cv2.morphologyEx((bad & (cv2.erode(sil, k3) > 0)).astype(np.uint8), cv2.MORPH_OPEN, k3)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(u, connectivity=8)
+        keep = np.zeros(n, bool)
+        keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px
+        out[t] = keep[lab]
+    return out
+
+
 def masks_from_model(
     model, intr: Intrinsics, frames: np.ndarray, T_obj_cam: np.ndarray, held: np.ndarray, radius_m: float,
     opts: MaskOptions, occluders: np.ndarray | None = None, device: str = "cpu",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One camera of one episode -> (soft mask uint8 [T, H, W], explained uint8 [T, H, W] {0, 1}, exposure
-    gain float32 [T] (`exposure_gain`)).
+    """One camera of one episode -> (soft mask uint8 [T, H, W], front uint8 [T, H, W] {0, 1} (`front_of_object`,
+    zeros when opts.front_min_px is 0), exposure gain float32 [T] (`exposure_gain`)).
 
     frames uint8 [T, H, W, 3]; T_obj_cam [T, 4, 4]; held bool [T] (object in the gripper); radius_m the object's
     bounding radius; occluders uint8 [T, H, W] (> 0: in front of the object, never object).
     """
     rgb, alpha, depth = render_model(model, intr, T_obj_cam, opts.chunk_frames, device)
+    front = np.zeros(alpha.shape, np.uint8)
+    if opts.front_min_px > 0:
+        front = front_of_object(frames, rgb, alpha, opts.front_threshold, opts.front_min_px)
+        occluders = front * 255 if occluders is None else np.maximum(occluders, front * 255)
     z_origin = inv_T(T_obj_cam)[:, 2, 3]
     out = np.zeros(alpha.shape, np.uint8)
     diff = np.abs(frames.astype(np.int16) - rgb.astype(np.int16)).max(axis=-1)
@@ -126,4 +174,4 @@ def masks_from_model(
         out[t] = feather(m)
         if occ is not None:
             out[t][occ > 0] = 0
-    return out, explained, exposure_gain(frames, rgb, alpha)
+    return out, front, exposure_gain(frames, rgb, alpha)
