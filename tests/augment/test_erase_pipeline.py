@@ -347,3 +347,5 @@ def test_never_grasped_object_keeps_what_lies_on_it(tmp_path, monkeypatch):
         assert not e["depth_gripper"]["wrist"][kept & item].any()  # no depth known: always in front
         erased = off.load(i)["mask_object"]["wrist"] > 127
         assert (erased & item).sum() / item.sum() > 0.9  # without the test it is erased with the box
+    with pytest.raises(ValueError, match="--front-min-px >= 0"):
+        _cfg(tmp_path / "demos", model, tmp_path / "bad", never_grasped=True, front_min_px=-1)

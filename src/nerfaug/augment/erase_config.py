@@ -139,8 +139,9 @@ class EraseConfig:
             raise ValueError(f"erase: --roi-min {self.roi_min} must be below --roi-max {self.roi_max} on every axis")
         if self.sam_checkpoint is not None and self.prompts is None:
             raise ValueError("erase: --sam-checkpoint needs --prompts (it segments the prompted first frames)")
-        if self.fill_grow_px < 0 or self.bg_frame_stride < 1 or self.threads < 0:
-            raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0 are required")
+        if self.fill_grow_px < 0 or self.bg_frame_stride < 1 or self.threads < 0 or self.front_min_px < 0:
+            raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0, --front-min-px >= 0 "
+                             "are required")
         if not (self.bg_height_m > 0 and self.bg_max_extent_m > 0):
             raise ValueError("erase: --bg-height-m and --bg-max-extent-m must be > 0")
         if not abs(self.finger_plane_offset_m) <= 0.05:  # also refuses nan
