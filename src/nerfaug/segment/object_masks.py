@@ -41,7 +41,8 @@ class MaskOptions:
     front_min_px: int = 0
     """> 0: blobs of at least this many pixels inside the silhouette that the render explains not even as a
     shade of itself are something in front of the object (the pear on serve_on_plate's plate): cut out of the
-    mask and returned as occluders. 0: off (for objects whose model is exact enough: never-grasped ones)."""
+    mask and returned as occluders. 0: off (erase turns it on only for never-grasped objects, whose render at an
+    exact static pose is close enough to the image)."""
     front_threshold: float = 0.16
     """Largest per-channel colour error (of 1.0), after the best shade factor, a pixel of the object may have."""
 
