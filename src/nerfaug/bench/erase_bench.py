@@ -192,6 +192,7 @@ def _summary(per_ep: list[dict]) -> dict:
 
 def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     from nerfaug.augment.erase import EraseCache, EraseConfig, run_erase
+    from nerfaug.bench.lab import capture_depth
     from nerfaug.data.episodes import DatasetReader
     from nerfaug.sim.tasks import get_task
 
@@ -201,8 +202,6 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     demos = _ensure_demos(cfg, task, root)
     gt_root = _ensure_gt(demos, root, task)
     reader = DatasetReader(demos)
-    from nerfaug.bench.lab import capture_depth
-
     model, train_s = _ensure_model(cfg, reader.meta.object_name, root, capture_depth(task))
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
