@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,30 @@ def test_settings_of_an_older_run_are_checked_field_by_field(tmp_path):
     pb._check_settings(cfg)  # tuples compare equal to their JSON lists
     with pytest.raises(ValueError, match="other settings.*cameras"):
         pb._check_settings(pb.PolicyBenchConfig(out=tmp_path, cameras=("wrist", "static")))
+
+
+def test_per_task_steps_and_cameras():
+    c = pb.PolicyBenchConfig(policy_steps=1000, policy_budget_s=60, task_policy_steps=("cook_with_pot:4000",),
+                             task_cameras=("serve_on_plate:wrist+static",))
+    assert c.steps_for("cook_with_pot") == (4000, 240.0) and c.steps_for("lift_up_high") == (1000, 60.0)
+    assert c.cameras_for("serve_on_plate") == ("wrist", "static") and c.cameras_for("cook_with_pot") == ("wrist",)
+    assert pb.PolicyBenchConfig(quick=True).steps_for("cook_with_pot")[0] == 60  # --quick drops the overrides
+    for flag, entry, why in [("task_policy_steps", "cook_with_pot", "need TASK:VALUE"),
+                             ("task_policy_steps", "cook_with_pot:0", "whole number >= 1, got '0'"),
+                             ("task_policy_steps", "nope:100", "unknown task 'nope'"),
+                             ("task_cameras", "serve_on_plate:wrist+top", "distinct names from wrist static")]:
+        with pytest.raises(ValueError, match=re.escape(f"--{flag.replace('_', '-')} '{entry}': ") + f".*{why}"):
+            pb.PolicyBenchConfig(**{flag: (entry,)})
+
+
+def test_a_run_from_before_the_per_task_overrides_had_none(tmp_path):
+    cfg = pb.PolicyBenchConfig(out=tmp_path, task_policy_steps=())
+    old = {k: getattr(cfg, k) for k in pb.PRODUCT_FIELDS if k not in ("task_policy_steps", "task_cameras")}
+    (tmp_path / "settings.json").write_text(json.dumps(old))
+    pb._check_settings(cfg)  # its policies trained --policy-steps everywhere: usable as they are
+    (tmp_path / "settings.json").write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="other settings.*task_policy_steps"):
+        pb._check_settings(pb.PolicyBenchConfig(out=tmp_path))  # the default override would mix step counts
 
 
 def test_quick_and_object_filters():
@@ -144,10 +169,15 @@ def test_table1_pools_the_per_novel_policies_and_keeps_the_method_order():
 def test_real_tiny_run_report_and_resume(tmp_path):
     cfg = pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high",), objects=("yellow_book",),
                                rows=("oracle", "default"), episodes=1, trials=1, policy_steps=5, policy_budget_s=0,
+                               task_policy_steps=("lift_up_high:7",), task_cameras=("lift_up_high:wrist+static",),
                                threads=2)
     res = pb.run(cfg)
     (t,) = res["tasks"]
     assert "error" not in t and not t["errors"], t
+    assert (t["cameras"], t["policy_steps"]) == (["wrist", "static"], 7)
+    for p in t["policies"].values():
+        ck = json.loads((Path(p) / "config.json").read_text())
+        assert ck["step"] == 7 and ck["spec"]["cameras"] == ["wrist", "static"]
     header, rows = t["table1"]
     assert [r[0] for r in rows] == [pr.label("default", cfg), pr.label("oracle", cfg)]
     for (key, obj), row, col in [(("default", "orange_juice"), 0, 1), (("default", "yellow_book"), 0, 2),

@@ -39,8 +39,10 @@ from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, la
 
 ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
 # The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
-PRODUCT_FIELDS = ("episodes", "cameras", "views", "nerf_seconds", "nerf_steps", "policy_steps", "policy_budget_s", "image_size",
-                  "color_jitter", "mix", "fast_erase", "seed")
+PRODUCT_FIELDS = ("episodes", "cameras", "task_cameras", "views", "nerf_seconds", "nerf_steps", "policy_steps",
+                  "task_policy_steps", "policy_budget_s", "image_size", "color_jitter", "mix", "fast_erase", "seed")
+# What a settings.json written before a field existed made: those runs had no per-task overrides.
+LEGACY = {"task_cameras": [], "task_policy_steps": []}
 
 
 @dataclasses.dataclass
@@ -59,6 +61,8 @@ class PolicyBenchConfig:
     """Expert demos of the original object per task (and of each novel object, for Oracle)."""
     cameras: tuple[str, ...] = ("wrist",)
     """Cameras the demos are recorded with, and so what erase, augment and every policy see (wrist, static)."""
+    task_cameras: tuple[str, ...] = ()
+    """TASK:CAM+CAM overrides of --cameras, e.g. serve_on_plate:wrist+static."""
     trials: int = 20
     """Evaluation trials per policy and object (>= 1; the issue asks for >= 20 per cell)."""
     views: int = 100
@@ -69,6 +73,9 @@ class PolicyBenchConfig:
     """Step cap of each object NeRF."""
     policy_steps: int = 1500
     """Optimizer steps per policy."""
+    task_policy_steps: tuple[str, ...] = ("cook_with_pot:6000",)
+    """TASK:STEPS overrides of --policy-steps (--policy-budget-s scales with them). cook_with_pot's demos have
+    ~2.7x lift_up_high's frames: its Default policy succeeded 0/20 at 1500 steps, 10/20 at 3000."""
     policy_budget_s: float = 90.0
     """Wall-clock cap per policy's training (0 = none)."""
     image_size: int = 64
@@ -132,6 +139,8 @@ class PolicyBenchConfig:
         if self.augment_bench_json is not None and not Path(self.augment_bench_json).is_file():
             raise ValueError(f"bench policy: --augment-bench-json {self.augment_bench_json} does not exist; run "
                              "`nerfaug bench augment` first or leave the option out")
+        self._cameras = _per_task(self.task_cameras, "--task-cameras", _camera_list)
+        self._steps = _per_task(self.task_policy_steps, "--task-policy-steps", _positive_int)
         if self.quick:
             self._apply_quick()
         for t in self.tasks:
@@ -142,10 +151,48 @@ class PolicyBenchConfig:
         self.tasks = self.tasks[:1] if self.tasks == ALL_TASKS else self.tasks
         self.episodes, self.trials, self.views = min(self.episodes, 2), min(self.trials, 2), min(self.views, 40)
         self.nerf_seconds, self.policy_steps, self.policy_budget_s = 12.0, min(self.policy_steps, 60), 30.0
-        self.fast_erase = True
+        self.fast_erase, self._steps = True, {}
+
+    def cameras_for(self, task: str) -> tuple[str, ...]:
+        return self._cameras.get(task, self.cameras)
+
+    def steps_for(self, task: str) -> tuple[int, float]:
+        """(optimizer steps, wall-clock cap in s) of `task`'s policies: the cap grows with an override's steps."""
+        steps = self._steps.get(task, self.policy_steps)
+        return steps, self.policy_budget_s * steps / self.policy_steps
 
     def novel_for(self, task: str) -> list[str]:
         return lab.novel_objects(task, self.objects, self.quick, "bench policy")
+
+
+def _camera_list(value: str) -> tuple[str, ...]:
+    cams = tuple(value.split("+"))
+    if len(set(cams)) != len(cams) or set(cams) - {"wrist", "static"}:
+        raise ValueError(f"need distinct names from wrist static joined by +, got {value!r}")
+    return cams
+
+
+def _positive_int(value: str) -> int:
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"need a whole number >= 1, got {value!r}")
+    return int(value)
+
+
+def _per_task(entries: tuple[str, ...], flag: str, parse) -> dict:
+    """{task: parse(VALUE)} of TASK:VALUE entries; the error names the flag, the entry and what was expected."""
+    from nerfaug.sim.tasks import get_task
+
+    out = {}
+    for e in entries:
+        task, sep, value = e.partition(":")
+        try:
+            if not sep:
+                raise ValueError("need TASK:VALUE")
+            get_task(task)
+            out[task] = parse(value)
+        except (ValueError, KeyError) as err:
+            raise ValueError(f"bench policy: {flag} {e!r}: {err}") from None
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- stages
@@ -199,7 +246,8 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
         demos = d / "oracle_demos" / novel
         with clock.stage(f"{task.name}: record oracle {novel}", _n_episodes(demos) >= n):
             out["oracle"] = _try(errors, f"oracle/{novel}",
-                                 lambda: lab.record_demos(task.name, novel, n, cfg.seed, demos, cfg.cameras))
+                                 lambda: lab.record_demos(task.name, novel, n, cfg.seed, demos,
+                                                          cfg.cameras_for(task.name)))
     return out
 
 
@@ -211,12 +259,12 @@ def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) ->
         for m, ds in per.items():
             if ds is not None:
                 jobs[f"{m}/{novel}"] = (([d / "demos"] if cfg.mix else []) + [Path(ds)], 0.0)
-    out = {}
+    out, (steps, budget_s) = {}, cfg.steps_for(task_name)
     for key, (datasets, jitter) in jobs.items():
         p = d / "policies" / key.replace("/", "_")
         with clock.stage(f"{task_name}: train {key}", lab.policy_done(p)):
-            out[key] = _try(errors, key, lambda: lab.train_policy(datasets, p, cfg.policy_steps, cfg.policy_budget_s,
-                                                                  cfg.image_size, cfg.device, jitter, cfg.threads))
+            out[key] = _try(errors, key, lambda: lab.train_policy(datasets, p, steps, budget_s, cfg.image_size,
+                                                                  cfg.device, jitter, cfg.threads))
     return {k: v for k, v in out.items() if v is not None}
 
 
@@ -257,7 +305,7 @@ def _run_task(cfg, clock, task_name: str) -> dict:
 
     task, d, novel, errors = get_task(task_name), cfg.out / task_name, cfg.novel_for(task_name), {}
     with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
-        lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras)
+        lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras_for(task_name))
     models = {}
     if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
         models = {o: lab.object_model(cfg.out, clock, o, cfg.views, cfg.nerf_seconds, cfg.nerf_steps, cfg.device,
@@ -273,7 +321,8 @@ def _run_task(cfg, clock, task_name: str) -> dict:
     evals = _evaluate_all(cfg, clock, task, d, policies, novel, errors)
     pictures = {o: _try(errors, f"strip {o}", lambda: _strip(cfg, d, o, data[o])) for o in novel}
     return {"task": task_name, "original": task.original, "novel": novel, "static": task.swap_role == "static",
-            "episodes": _n_episodes(d / "demos"), "policies": {k: str(v) for k, v in policies.items()},
+            "episodes": _n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task_name)),
+            "policy_steps": cfg.steps_for(task_name)[0], "policies": {k: str(v) for k, v in policies.items()},
             "evals": evals, "errors": errors, "pictures": {o: p for o, p in pictures.items() if p}}
 
 
@@ -299,7 +348,7 @@ def _check_settings(cfg) -> None:
     path, now = cfg.out / "settings.json", json.loads(json.dumps({k: getattr(cfg, k) for k in PRODUCT_FIELDS}))
     old = json.loads(path.read_text()) if path.is_file() else now
     defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
-    old = {k: old.get(k, json.loads(json.dumps(defaults[k]))) for k in now}  # a field added since: its default
+    old = {k: old.get(k, LEGACY.get(k, json.loads(json.dumps(defaults[k])))) for k in now}  # a field added since
     diff = {k: (old.get(k), v) for k, v in now.items() if old.get(k) != v}
     if diff:
         raise ValueError(f"bench policy: {cfg.out} holds products made with other settings {diff} (old, new); "

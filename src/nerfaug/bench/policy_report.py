@@ -106,7 +106,7 @@ def fidelity_tables(path: Path | None) -> dict | None:
 NOTES = """Cells: successes/trials = rate [95% Wilson interval]; every policy of a task ran the same evaluation seeds
 1,000,000.. (recording seeds are below 1,000,000). NeRF-Aug, 2D paste and Oracle are one policy per novel object;
 their original-object cell pools the trials of those policies. {mix} Default and Colour saw the original demos only
-({n} episodes). Policies: {steps} steps{budget}, {px} px input. The 2D paste puts the nearest capture photo's
+({n} episodes). Policies: {steps} steps{budget}, {px} px input from {cams}. The 2D paste puts the nearest capture photo's
 cut-out into the box of the original's mask over the original frame (augment.baseline2d)."""
 
 
@@ -114,9 +114,15 @@ def _notes(res: dict) -> str:
     c = res["config"]
     mix = ("Those three trained on the original demos plus as many of their own (up to 2x the episodes)." if c["mix"]
            else "Those three trained on their own demos only.")
-    budget = f" or {c['policy_budget_s']:g} s" if c["policy_budget_s"] else ""
-    return NOTES.format(mix=mix, n=c["episodes"], steps=c["policy_steps"], budget=budget,
+    budget = f" or {c['policy_budget_s']:g} s per {c['policy_steps']} steps" if c["policy_budget_s"] else ""
+    steps = _with_overrides(str(c["policy_steps"]), c.get("task_policy_steps", ()))
+    cams = _with_overrides("+".join(c["cameras"]), c.get("task_cameras", ()))
+    return NOTES.format(mix=mix, n=c["episodes"], steps=steps, budget=budget, cams=cams,
                         px=c["image_size"]).replace("\n", " ")
+
+
+def _with_overrides(value: str, per_task) -> str:
+    return value + (f" ({', '.join(e.replace(':', ': ') for e in per_task)})" if per_task else "")
 
 
 def _extra_tables(res: dict) -> dict:
