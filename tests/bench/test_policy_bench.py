@@ -102,6 +102,25 @@ def _bytes(root: Path) -> dict:
     return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
+def test_a_complete_paste_dataset_is_kept_as_made_after_a_move(tiny, tmp_path):
+    import shutil
+
+    from nerfaug.augment.baseline2d import write_baseline_dataset
+    from nerfaug.bench import lab
+    from nerfaug.sim.tasks import get_task
+
+    root, demos, cap, model, cache = tiny
+    d = tmp_path / "lift_up_high"
+    shutil.copytree(demos, d / "demos")
+    shutil.copytree(cache, d / "erase")
+    write_baseline_dataset(demos, cache, cap, model, tmp_path / "elsewhere")
+    shutil.copytree(tmp_path / "elsewhere", d / "paste2d" / "popcorn")  # a moved run: its meta names the old paths
+    cfg, errors = pb.PolicyBenchConfig(out=tmp_path, rows=("paste2d",), episodes=2), {}
+    out = pb._novel_data(cfg, lab.StageClock(tmp_path / "timings.json"), get_task("lift_up_high"), d, "popcorn",
+                         {"popcorn": (cap, model)}, errors)
+    assert not errors and out == {"paste2d": d / "paste2d" / "popcorn"}
+
+
 def test_baseline_dataset_keeps_actions_and_pastes_inside_the_original(tiny):
     from nerfaug.augment.baseline2d import write_baseline_dataset
     from nerfaug.augment.erase_cache import EraseCache

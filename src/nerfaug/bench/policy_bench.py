@@ -239,8 +239,9 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
     if "paste2d" in cfg.rows:
         paste = d / "paste2d" / novel
         _drop_stale(d, "paste2d", "paste2d", novel, models[novel][1])
-        with clock.stage(f"{task.name}: paste2d {novel}", _n_episodes(paste) >= n):
-            out["paste2d"] = _try(errors, f"paste2d/{novel}", lambda: Path(write_baseline_dataset(
+        done = _n_episodes(paste) >= n  # complete: kept as made (its meta names the paths of the run that made it)
+        with clock.stage(f"{task.name}: paste2d {novel}", done):
+            out["paste2d"] = paste if done else _try(errors, f"paste2d/{novel}", lambda: Path(write_baseline_dataset(
                 d / "demos", d / "erase", *models[novel], paste, cfg.device)["out"]))
     if "oracle" in cfg.rows:
         demos = d / "oracle_demos" / novel
