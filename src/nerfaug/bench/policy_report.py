@@ -106,8 +106,8 @@ def fidelity_tables(path: Path | None) -> dict | None:
 NOTES = """Cells: successes/trials = rate [95% Wilson interval]; every policy of a task ran the same evaluation seeds
 1,000,000.. (recording seeds are below 1,000,000). NeRF-Aug, 2D paste and Oracle are one policy per novel object;
 their original-object cell pools the trials of those policies. {mix} Default and Colour saw the original demos only
-({n} episodes). Policies: {steps} steps{budget}, {px} px input from {cams}. The 2D paste puts the nearest capture photo's
-cut-out into the box of the original's mask over the original frame (augment.baseline2d)."""
+({n} episodes). Policies: {steps} steps{budget}, {px} px input from {cams}. The 2D paste puts the nearest capture
+photo's cut-out into the box of the original's mask over the original frame (augment.baseline2d)."""
 
 
 def _notes(res: dict) -> str:
