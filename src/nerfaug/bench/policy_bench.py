@@ -112,7 +112,7 @@ class PolicyBenchConfig:
 
         self.tasks, self.objects, self.rows = tuple(self.tasks), tuple(self.objects), tuple(self.rows)
         self.cameras = tuple(self.cameras)
-        if not self.cameras or len(set(self.cameras)) != len(self.cameras) or set(self.cameras) - {"wrist", "static"}:
+        if not _valid_cameras(self.cameras):
             raise ValueError(f"bench policy: --cameras must be distinct names from wrist static, got {self.cameras}")
         if not self.tasks:
             raise ValueError("bench policy: give at least one --tasks")
@@ -165,9 +165,13 @@ class PolicyBenchConfig:
         return lab.novel_objects(task, self.objects, self.quick, "bench policy")
 
 
+def _valid_cameras(cams: tuple[str, ...]) -> bool:
+    return bool(cams) and len(set(cams)) == len(cams) and not set(cams) - {"wrist", "static"}
+
+
 def _camera_list(value: str) -> tuple[str, ...]:
     cams = tuple(value.split("+"))
-    if len(set(cams)) != len(cams) or set(cams) - {"wrist", "static"}:
+    if not _valid_cameras(cams):
         raise ValueError(f"need distinct names from wrist static joined by +, got {value!r}")
     return cams
 
