@@ -152,3 +152,45 @@ def test_finger_depth_bias_decides_who_is_in_front(lab):
     assert (want["wrist"] > 127).sum() > 20
     assert (on_top["wrist"] > 127).sum() == 0
     np.testing.assert_array_equal(behind["wrist"] > 127, want["wrist"] > 127)
+
+
+PADS = (0.05, 0.07)
+
+
+def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
+    """While held, the fingers are the gripper model's at the novel object's width; elsewhere nothing changes.
+    The fixture's 40-step popcorn NeRF is a flat sliver below the pads, so the pads' region is made large enough
+    to measure it (real models: tests/augment/test_fingers.py and the cook_with_pot figures in the README)."""
+    from nerfaug.augment import fingers as Fg
+    from nerfaug.augment.erase_cache import EraseCache
+    from nerfaug.nerf.model import ObjectModel
+    from nerfaug.segment.gripper_render import GripperMJCF, GripperRenderer
+    from nerfaug.sim.commands import GripperMJCFConfig, run_gripper_mjcf
+
+    root, demos, model, cache = lab
+    xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper.xml"))
+    plain = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="plain", shadow=False))[0]["out"])
+    fit = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="fit", shadow=False, gripper_mjcf=xml,
+                                                 pad_half_xz_m=PADS))[0]["out"])
+    assert fit.meta.extra["provenance"]["gripper_mjcf"]["path"] == str(xml.resolve())
+    m, cam = ObjectModel.load(model), fit.meta.cameras[0]
+    pts = Fg.solid_points(m)
+    r = GripperRenderer(GripperMJCF(xml), cam.name, cam.intrinsics, cam.T_gripper_cam)
+    moved = 0
+    for i in fit.indices:
+        ep, a, b, entry = DatasetReader(demos).load(i), plain.load(i), fit.load(i), EraseCache(cache).load(i)
+        w_new = Fg.novel_opening(ep.gripper_opening, entry["grasp_events"], ep.T_world_gripper, entry["T_world_obj"],
+                                 lambda T_go: Fg.grasp_width_m(pts, T_go, *PADS, float(m.occ.cell)))
+        same = np.abs(w_new - ep.gripper_opening) <= 5e-4
+        np.testing.assert_array_equal(b.frames["wrist"][same], a.frames["wrist"][same])
+        ts = np.nonzero(~same)[0]
+        moved += len(ts)
+        if not len(ts):
+            continue
+        mask, rgb, _ = r.render(ep.T_world_gripper[ts], w_new[ts])
+        shown = mask & (b.extras["mask_novel_wrist"][ts] == 0)  # the new fingers, where the object is not over them
+        assert shown.sum() > 50
+        np.testing.assert_array_equal(b.frames["wrist"][ts][shown], rgb[shown])
+        assert (b.frames["wrist"][ts] != a.frames["wrist"][ts]).any(axis=-1).mean() > 0.01
+    assert moved > 10  # the sliver is narrower than the orange juice: the fingers close further in every grasp
+    r.close()

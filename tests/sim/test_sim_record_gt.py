@@ -52,3 +52,30 @@ def test_groundtruth_masks(recorded, tmp_path):
     held = np.flatnonzero(orig.extras["obj_held"])
     T_gn = inv_T(orig.T_world_gripper[held]) @ T_wn[held]
     np.testing.assert_allclose(T_gn, np.broadcast_to(T_gn[0], T_gn.shape), atol=1e-9)  # rigid in the gripper
+    w, w_novel = orig.gripper_opening, nov.extras["gripper_opening_novel"]
+    free = np.ones(len(w), bool)
+    free[held.min():held.max() + 1] = False
+    np.testing.assert_array_equal(w_novel[free], w[free])  # the fingers move only while the object is held
+    assert DatasetReader(tmp_path / "gt" / "novel_red_box").meta.extra["ground_truth"]["fingers"] == "closed on the novel object"
+    assert np.abs(w_novel[held] - w[held]).max() > 0.005  # the 4 cm box is narrower than the juice carton
+
+
+def test_pad_contact_finds_a_box_between_the_pads():
+    """A 4 cm box centred between the pads: each pad meets its face 2 cm from the tool centre point."""
+    from nerfaug.geometry.se3 import make_T
+    from nerfaug.sim.env import LabEnv
+    from nerfaug.sim.groundtruth import close_pads_on, pad_contact
+
+    env = LabEnv("lift_up_high", ghost="red_box", render=False)
+    env.reset(0)
+    T_g_box = make_T(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.03])  # box z up = gripper -z, base 3 cm beyond the TCP
+    env.set_body_pose("ghost", env.T_world_gripper @ T_g_box)
+    env._mj.mj_forward(env.model, env.data)
+    faces = pad_contact(env, "ghost")
+    np.testing.assert_allclose(faces, [0.02, 0.02], atol=1e-4)
+    # the open pads (faces at 4.25 cm) 1 mm inside the original's surface sink 1 mm into the box: 4 cm - 2 mm
+    assert abs(close_pads_on(env, "ghost", [0.0435, 0.0435]) - 0.038) < 1e-4
+    env.set_body_pose("ghost", make_T(np.eye(3), [0.0, 0.0, -5.0]))
+    env._mj.mj_forward(env.model, env.data)
+    assert pad_contact(env, "ghost") == [None, None]
+    env.close()

@@ -50,6 +50,14 @@ class AugmentConfig:
     """Added to the erase cache's finger depth (the pads' inner planes) before the depth test: the camera sees the
     pads' faces beyond those planes (8.5 mm on the lab's gripper, tests/segment/test_fingers.py; measured 0 to
     +0.02 novel-object IoU on four objects, none lower). 0 = the planes as they are."""
+    gripper_mjcf: Path | None = None
+    """The gripper's MJCF (`nerfaug sim gripper-mjcf DEMOS -o gripper.xml` writes the lab's; conventions in
+    segment/gripper_render.py). Given, the wrist cameras' fingers are redrawn closed on the novel object: at its
+    width across the pads while held, where the demo shows them at the original's (a 2 cm butter held between
+    fingers open at a 6 cm can otherwise). Not given: the demo's fingers stay."""
+    pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
+    """Half sizes of a finger pad (along the gripper's x, and z = the approach) in metres: the novel object's width
+    is measured between the pads, over this region about the tool centre point (the lab's pads)."""
     never_grasped: bool = False
     """The swapped object is static and never grasped (serve_on_plate's plate): no episode is skipped for lack of a grasp."""
 
@@ -66,7 +74,9 @@ class AugmentConfig:
             raise ValueError(f"augment: --jitter must be in [0, 1), got {self.jitter}")
         if not 0 <= self.finger_depth_bias_m <= 0.05:
             raise ValueError(f"augment: --finger-depth-bias-m must be in [0, 0.05] m, got {self.finger_depth_bias_m}")
-        for p in [self.dataset, self.erase_cache, *self.objects]:
+        if min(self.pad_half_xz_m) <= 0:
+            raise ValueError(f"augment: --pad-half-xz-m must be two positive half sizes in metres, got {self.pad_half_xz_m}")
+        for p in [self.dataset, self.erase_cache, *self.objects, *([self.gripper_mjcf] if self.gripper_mjcf else [])]:
             if not Path(p).exists():
                 raise FileNotFoundError(f"augment: {p} does not exist")
         if Path(self.out).resolve() == Path(self.dataset).resolve():
@@ -85,5 +95,6 @@ class AugmentConfig:
             align_grasp_height=self.align_grasp_height,
             original_height_m=self.original_height_m or None,
             finger_depth_bias_m=self.finger_depth_bias_m,
+            pad_half_xz_m=tuple(self.pad_half_xz_m),
             device=self.device,
         )

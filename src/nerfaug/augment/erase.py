@@ -19,6 +19,7 @@ import torch
 
 import nerfaug
 from nerfaug.augment import erase_stages as S
+from nerfaug.augment import model_info
 from nerfaug.augment.erase_cache import (FORMAT, META, VERSION, EraseCache, EraseCacheError, clear_cache_dir, events_from_json, events_to_json,
                                          read_episode, stage_file, write_episode, write_json)
 from nerfaug.augment.erase_config import EraseConfig
@@ -28,18 +29,8 @@ from nerfaug.data.episodes import DatasetReader
 __all__ = ["EraseCache", "EraseCacheError", "EraseConfig", "run_erase", "load_original"]
 
 
-def _file_hash(path: Path) -> str:
-    h = hashlib.sha256()
-    files = sorted(p for p in Path(path).rglob("*") if p.is_file()) if Path(path).is_dir() else [Path(path)]
-    for p in files:
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def load_original(path: Path, meta, cfg: EraseConfig):
     """The original object's model, checked: loadable, metric scale, and of the dataset's object."""
-    from nerfaug.augment import model_info
     from nerfaug.nerf.model import ObjectModel
 
     model = ObjectModel.load(path, device=cfg.device)
@@ -65,7 +56,7 @@ def _check_inputs(reader: DatasetReader, cfg: EraseConfig):
     hashes = {"dataset_hash": reader.hash()}
     if cfg.original is not None:
         model = load_original(cfg.original, meta, cfg)
-        hashes["original_hash"] = _file_hash(cfg.original)
+        hashes["original_hash"] = model_info.file_hash(cfg.original)
     if cfg.prompts is not None:
         raw = load_prompts_per_camera(cfg.prompts, meta)
         for i, per_cam in raw.items():
@@ -75,12 +66,12 @@ def _check_inputs(reader: DatasetReader, cfg: EraseConfig):
                 intr = meta.camera(cam_name).intrinsics
                 p.check(intr.width, intr.height, f"episode {i}, camera {cam_name!r}, frame 0")
         prompts = raw
-        hashes["prompts_hash"] = _file_hash(cfg.prompts)
+        hashes["prompts_hash"] = model_info.file_hash(cfg.prompts)
         if cfg.sam_checkpoint is not None:
             from nerfaug.segment.sam import SamSegmenter
 
             sam = SamSegmenter(cfg.sam_checkpoint, cfg.sam_model_type, cfg.device)
-            hashes["sam_hash"] = _file_hash(cfg.sam_checkpoint)
+            hashes["sam_hash"] = model_info.file_hash(cfg.sam_checkpoint)
     return model, prompts, sam, hashes
 
 
@@ -213,8 +204,6 @@ def _run(cfg: EraseConfig, progress) -> dict:
                 "cameras": [c.name for c in meta.cameras], "episodes": list(reader.indices), "fill": cfg.fill,
                 "original": str(cfg.original) if cfg.original else None}
     if model is not None:
-        from nerfaug.augment import model_info
-
         meta_doc["original_height_m"] = model_info.height_m(model)
         meta_doc["original_half_extent_xy_m"] = list(model_info.half_extent_xy_m(model))
     old_doc = _read_json(root / META)

@@ -132,7 +132,7 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
     return train_background(RaySet(groups), lo, hi, cfg.background_options(), cfg.device, progress)
 
 
-def _fill_nerf(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
+def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
                device: str, chunk: int = 1 << 15) -> np.ndarray:
     """Render the background model at the region's pixels of every frame -> uint8 [T, H, W, 3] (0 elsewhere)."""
     T, H, W = region.shape
@@ -170,7 +170,7 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         if cfg.fill == "nerf":
             hole = w > 0
             ring = np.stack([cv2.dilate(h.astype(np.uint8), _disk(4)) > 0 for h in hole])
-            fill = _fill_nerf(bg, cam.intrinsics, poses[cam.name], ring, unit_rays_cam(cam.intrinsics), cfg.device)
+            fill = render_background(bg, cam.intrinsics, poses[cam.name], ring, unit_rays_cam(cam.intrinsics), cfg.device)
             if cam.mount == "static" and cfg.static_plate:
                 plate, valid = occluders[cam.name]
                 fill = np.where(valid[None, ..., None], plate[None], fill)

@@ -34,6 +34,16 @@ def content_hash(model_path: str | Path) -> str:
     return h.hexdigest()[:16]
 
 
+def file_hash(path: str | Path) -> str:
+    """A file's, or every file's under a directory (names and bytes, sorted), sha256; 16 hex digits."""
+    h = hashlib.sha256()
+    files = sorted(p for p in Path(path).rglob("*") if p.is_file()) if Path(path).is_dir() else [Path(path)]
+    for p in files:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def check_scale(model, model_path: str | Path) -> None:
     ext = np.asarray(model.extent, dtype=np.float64)
     if not (np.isfinite(ext).all() and MIN_EXTENT_M <= ext.max() <= MAX_EXTENT_M):

@@ -18,7 +18,7 @@ import torch
 import nerfaug
 from nerfaug.augment import model_info
 from nerfaug.augment.config import AugmentConfig
-from nerfaug.augment.render import RenderOptions, episode_seed, render_episode
+from nerfaug.augment.render import FingerRefit, RenderOptions, episode_seed, render_episode
 from nerfaug.data.atomic import write_json_atomic
 from nerfaug.data.episodes import DatasetReader, DatasetWriter, Episode
 from nerfaug.workers import spawn_pool
@@ -32,8 +32,40 @@ def _open_state(cfg: AugmentConfig, model_path: str) -> dict:
 
     model = ObjectModel.load(model_path, device=cfg.device)
     model_info.check_scale(model, model_path)
-    return {"reader": DatasetReader(cfg.dataset), "cache": EraseCache(cfg.erase_cache), "model": model,
-            "name": model_info.model_name(model, model_path)}
+    reader, cache = DatasetReader(cfg.dataset), EraseCache(cfg.erase_cache)
+    return {"reader": reader, "cache": cache, "model": model, "name": model_info.model_name(model, model_path),
+            "refit": _finger_refit(cfg, reader.meta, cache, model)}
+
+
+def _finger_refit(cfg: AugmentConfig, meta, cache, model) -> FingerRefit | None:
+    """Renderers of the fingers for every wrist camera, when a gripper MJCF is given."""
+    if cfg.gripper_mjcf is None:
+        return None
+    from nerfaug.augment.fingers import solid_points
+    from nerfaug.segment.gripper_render import GripperMJCF, GripperRenderer
+
+    spec = GripperMJCF(cfg.gripper_mjcf)
+    renderers = {c.name: GripperRenderer(spec, c.name, c.intrinsics, c.T_gripper_cam)
+                 for c in meta.cameras if c.mount == "wrist"}
+    background = None
+    if (cache.root / "background").is_dir():
+        from nerfaug.inpaint.background import BackgroundModel
+
+        background = BackgroundModel.load(cache.root / "background", cfg.device)
+    original = _original_model(cache, cfg.device)
+    return FingerRefit(renderers, background, solid_points(model), float(model.occ.cell),
+                       None if original is None else solid_points(original),
+                       0.0 if original is None else float(original.occ.cell))
+
+
+def _original_model(cache, device: str):
+    """The original object's model the erase cache was made with, when it is still there and unchanged."""
+    from nerfaug.nerf.model import ObjectModel
+
+    path, want = cache.meta.get("original"), cache.meta.get("key_inputs", {}).get("original_hash")
+    if not path or not (Path(path) / "config.json").is_file() or model_info.file_hash(path) != want:
+        return None
+    return ObjectModel.load(path, device=device)
 
 
 def _init_worker(cfg: AugmentConfig, model_path: str, threads: int) -> None:
@@ -58,7 +90,8 @@ def augment_one(i: int, out_root: str, meta, opts: RenderOptions, cfg: AugmentCo
     entry = cache.load(i)
     if _needs_grasp_but_none(entry.get("grasp_events", []), cfg):
         return {"index": i, "skipped": "no grasp of the object detected in the gripper-opening signal"}
-    frames, masks = render_episode(model, meta, ep, entry, opts, episode_seed(cfg.noise_seed, i, object_name))
+    frames, masks = render_episode(model, meta, ep, entry, opts, episode_seed(cfg.noise_seed, i, object_name),
+                                   _W.get("refit"))
     extras = dict(ep.extras)
     extras.update({f"mask_novel_{cam}": m for cam, m in masks.items()})
     new_ep = dataclasses.replace(ep, frames=frames, extras=extras)
@@ -77,6 +110,8 @@ def _out_meta(reader: DatasetReader, cfg: AugmentConfig, model, model_path: str,
         "erase_cache_key": cache.key,
         "noise_seed": cfg.noise_seed,
         "options": dataclasses.asdict(cfg.render_options()),
+        "gripper_mjcf": None if cfg.gripper_mjcf is None else {
+            "path": str(Path(cfg.gripper_mjcf).resolve()), "sha256": model_info.file_hash(cfg.gripper_mjcf)},
     }
     extra = dict(reader.meta.extra)
     extra["provenance"] = prov

@@ -27,6 +27,7 @@ class RenderOptions:
     align_grasp_height: bool = False
     original_height_m: float | None = None
     finger_depth_bias_m: float = 0.008
+    pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
     chunk_frames: int = 16
     device: str = "cpu"
 
@@ -61,7 +62,22 @@ def episode_seed(noise_seed: int, episode_index: int, object_name: str) -> int:
     return int(np.random.SeedSequence([noise_seed, episode_index, sum(map(ord, object_name))]).generate_state(1)[0])
 
 
-def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions, seed: int) -> tuple[dict, dict]:
+@dataclasses.dataclass
+class FingerRefit:
+    """What redrawing the fingers at the novel object's width needs (`augment.fingers`), opened once per worker:
+    a `segment.gripper_render.GripperRenderer` per wrist camera, the erase cache's background model (None: the
+    pixels the fingers leave are inpainted), the novel object's solid points and the original's (None: unknown)."""
+
+    renderers: dict
+    background: object
+    points_obj: np.ndarray
+    cell_m: float
+    points_original: np.ndarray | None = None
+    cell_original_m: float = 0.0
+
+
+def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions, seed: int,
+                   refit: FingerRefit | None = None) -> tuple[dict, dict]:
     """-> (frames {cam: uint8 [T, H, W, 3]}, masks {cam: uint8 [T, H, W]} of the drawn novel object)."""
     rng = np.random.default_rng(seed)
     T_wo = np.asarray(cache_entry["T_world_obj"], dtype=np.float64)
@@ -80,6 +96,9 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         occ = cache_entry.get("mask_gripper", {}).get(cam.name)
         occ_depth = cache_entry.get("depth_gripper", {}).get(cam.name)
         gain = cache_entry.get("exposure_gain", {}).get(cam.name) if opts.match_exposure else None
+        if refit is not None and cam.name in refit.renderers and occ is not None:
+            bg, occ, occ_depth = _refit_fingers(refit, cam, episode, T_wo, events, poses[cam.name], bg, occ,
+                                                occ_depth, opts)
         frames[cam.name], masks[cam.name] = _render_camera(
             model, cam.intrinsics, T_oc, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts, jit, dev
         )
@@ -121,3 +140,36 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain
         out[s:e] = (img.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
         mask_out[s:e] = (M.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
     return out, mask_out
+
+
+def _refit_fingers(refit: FingerRefit, cam, episode, T_wo, events, T_wc, bg, occ, occ_depth, opts):
+    """The demo's fingers moved to the novel object's width in the frames where the two openings differ."""
+    from nerfaug.augment import fingers as Fg
+
+    w = np.asarray(episode.gripper_opening, np.float64)
+    px, pz = opts.pad_half_xz_m
+    width = lambda T_go: Fg.grasp_width_m(refit.points_obj, T_go, px, pz, refit.cell_m)  # noqa: E731
+    ref = None
+    if refit.points_original is not None:
+        ref = lambda T_go: Fg.grasp_width_m(refit.points_original, T_go, px, pz, refit.cell_original_m)  # noqa: E731
+    w_new = Fg.novel_opening(w, events, episode.T_world_gripper, T_wo, width, ref)
+    ts = np.nonzero(np.abs(w_new - w) > 5e-4)[0]
+    if not len(ts):
+        return bg, occ, occ_depth
+    r = refit.renderers[cam.name]
+    old, _, _ = r.render(episode.T_world_gripper[ts], w[ts], colour=False)
+    new, rgb, depth = r.render(episode.T_world_gripper[ts], w_new[ts])
+    left = old & ~new
+    if refit.background is not None:
+        from nerfaug.augment.erase_stages import render_background
+        from nerfaug.inpaint.train import unit_rays_cam
+
+        fill = render_background(refit.background, cam.intrinsics, T_wc[ts], left, unit_rays_cam(cam.intrinsics), opts.device)
+    else:
+        import cv2
+
+        fill = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(bg[ts], left | old)])
+    bg, occ = bg.copy(), occ.copy()
+    occ_depth = np.zeros(occ.shape, np.float32) if occ_depth is None else occ_depth.astype(np.float32)
+    bg[ts], occ[ts], occ_depth[ts] = Fg.refit(bg[ts], occ[ts], occ_depth[ts], old, new, rgb, depth, fill)
+    return bg, occ, occ_depth

@@ -72,6 +72,9 @@ class AugmentBenchConfig:
     """First recording seed."""
     fast_erase: bool = False
     """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
+    redraw_fingers: bool = True
+    """Augment with the lab gripper's MJCF (`augment --gripper-mjcf`): the wrist view's fingers closed on the novel
+    object. The ground truth has them closed on it either way (`sim groundtruth --close-fingers`)."""
     quick: bool = False
     """Smoke settings: at most 2 demos, 40 views, 15 s NeRFs, --fast-erase, the first novel object only unless
     --objects says otherwise."""
@@ -113,10 +116,11 @@ def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
     from nerfaug.augment.pipeline import run_augment
 
     noise = {} if cfg.pose_noise else {"noise_t_m": 0.0, "noise_r_deg": 0.0}
-    out = task_dir / ("augmented_noise" if cfg.pose_noise else "augmented")
+    out = task_dir / ("augmented" + ("_noise" if cfg.pose_noise else "") + ("_fingers" if cfg.redraw_fingers else ""))
     lab.drop_if_stale(out / Path(model).name, task_dir / "erase", model)  # named by its folder (lab.object_model)
+    grip = lab.gripper_mjcf(task_dir / "demos") if cfg.redraw_fingers else None
     r = run_augment(AugmentConfig(dataset=task_dir / "demos", objects=[model], erase_cache=task_dir / "erase", out=out,
-                                  never_grasped=never_grasped, device=cfg.device, **noise))[0]
+                                  never_grasped=never_grasped, device=cfg.device, gripper_mjcf=grip, **noise))[0]
     stats = Path(r["out"]) / "bench_timing.json"
     if r["frames"]:
         report.save_json(stats, {"frames": r["frames"], "seconds": r["seconds"], "skipped": r["skipped"]})
@@ -145,10 +149,16 @@ def _groundtruth(cfg, task_dir: Path, novel: list[str]) -> Path:
     from nerfaug.sim.groundtruth import GroundTruthConfig, groundtruth
 
     gt, n = task_dir / "gt", _n_episodes(task_dir / "demos")
-    missing = [o for o in novel if _n_episodes(gt / f"novel_{o}") < n]
+    missing = [o for o in novel if _n_episodes(gt / f"novel_{o}") < n or not _fingers_closed(gt / f"novel_{o}")]
     if missing or _n_episodes(gt / "no_object") < n:
         groundtruth(GroundTruthConfig(task_dir / "demos", gt, tuple(missing or novel[:1]), overwrite=True))
     return gt
+
+
+def _fingers_closed(gt_novel: Path) -> bool:
+    """Ground truth made before the pads were closed on the novel object is made again."""
+    meta = json.loads((gt_novel / "meta.json").read_text()) if (gt_novel / "meta.json").is_file() else {}
+    return meta.get("extra", {}).get("ground_truth", {}).get("fingers") == "closed on the novel object"
 
 
 def _render_opts(cfg, task_dir: Path):

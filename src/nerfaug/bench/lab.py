@@ -126,13 +126,23 @@ def erase(demos: Path, original_model: Path, out: Path, never_grasped: bool, qui
     return out
 
 
+def gripper_mjcf(demos: Path) -> Path:
+    """The lab gripper's MJCF for these demos' wrist camera, written beside them once (DEMOS/../gripper.xml)."""
+    from nerfaug.sim.commands import write_gripper_mjcf
+
+    path = Path(demos).parent / "gripper.xml"
+    return path if path.is_file() else write_gripper_mjcf(demos, path)
+
+
 def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasped: bool, device: str = "cpu",
-            workers: int = 1) -> list[Path]:
+            workers: int = 1, redraw_fingers: bool = True) -> list[Path]:
+    """redraw_fingers: the wrist camera's fingers closed on the novel object (augment --gripper-mjcf, the lab's)."""
     from nerfaug.augment.config import AugmentConfig
     from nerfaug.augment.pipeline import run_augment
 
     res = run_augment(AugmentConfig(dataset=demos, objects=list(models), erase_cache=cache, out=out,
-                                    never_grasped=never_grasped, device=device, workers=workers))
+                                    never_grasped=never_grasped, device=device, workers=workers,
+                                    gripper_mjcf=gripper_mjcf(demos) if redraw_fingers else None))
     return [Path(r["out"]) for r in res]
 
 

@@ -40,9 +40,9 @@ from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, la
 ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
 # The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
 PRODUCT_FIELDS = ("episodes", "cameras", "task_cameras", "views", "nerf_seconds", "nerf_steps", "policy_steps",
-                  "task_policy_steps", "policy_budget_s", "image_size", "color_jitter", "mix", "fast_erase", "seed")
-# What a settings.json written before a field existed made: those runs had no per-task overrides.
-LEGACY = {"task_cameras": [], "task_policy_steps": []}
+                  "task_policy_steps", "policy_budget_s", "image_size", "color_jitter", "mix", "fast_erase", "seed", "redraw_fingers")
+# What a settings.json written before a field existed made: no per-task overrides, the demo's fingers.
+LEGACY = {"task_cameras": [], "task_policy_steps": [], "redraw_fingers": False}
 
 
 @dataclasses.dataclass
@@ -89,6 +89,9 @@ class PolicyBenchConfig:
     off saves about a third of all evaluation trials."""
     fast_erase: bool = False
     """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
+    redraw_fingers: bool = True
+    """NeRF-Aug's augment draws the wrist camera's fingers closed on the novel object (`augment --gripper-mjcf`
+    with the lab's gripper); off: the demo's fingers, at the original object's width."""
     augment_bench_json: Path | None = None
     """Optional OUT/augment_bench.json of `nerfaug bench augment`: its fidelity and time tables join the report."""
     strip_frames: int = 6
@@ -239,7 +242,8 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
         done = _augmented_complete(aug, n)  # complete: kept as made (augment's resume would refuse newer defaults)
         with clock.stage(f"{task.name}: augment {novel}", done):
             out["nerfaug"] = aug if done else _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
-                d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device)[0])
+                d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device,
+                redraw_fingers=cfg.redraw_fingers)[0])
     if "paste2d" in cfg.rows:
         paste = d / "paste2d" / novel
         _drop_stale(d, "paste2d", "paste2d", novel, models[novel][1])

@@ -107,7 +107,7 @@ NOTES = """Cells: successes/trials = rate [95% Wilson interval]; every policy of
 1,000,000.. (recording seeds are below 1,000,000). NeRF-Aug, 2D paste and Oracle are one policy per novel object;
 their original-object cell pools the trials of those policies. {mix} Default and Colour saw the original demos only
 ({n} episodes). Policies: {steps} steps{budget}, {px} px input from {cams}. The 2D paste puts the nearest capture
-photo's cut-out into the box of the original's mask over the original frame (augment.baseline2d)."""
+photo's cut-out into the box of the original's mask over the original frame (augment.baseline2d). {fingers}"""
 
 
 def _notes(res: dict) -> str:
@@ -117,8 +117,10 @@ def _notes(res: dict) -> str:
     budget = f" or {c['policy_budget_s']:g} s per {c['policy_steps']} steps" if c["policy_budget_s"] else ""
     steps = _with_overrides(str(c["policy_steps"]), c.get("task_policy_steps", ()))
     cams = _with_overrides("+".join(c["cameras"]), c.get("task_cameras", ()))
-    return NOTES.format(mix=mix, n=c["episodes"], steps=steps, budget=budget, cams=cams,
-                        px=c["image_size"]).replace("\n", " ")
+    fingers = ("NeRF-Aug's wrist views show the fingers closed on the novel object (augment --gripper-mjcf)."
+               if c.get("redraw_fingers") else "NeRF-Aug's wrist views keep the demo's fingers (at the original's width).")
+    return NOTES.format(mix=mix, n=c["episodes"], steps=steps, budget=budget, cams=cams, px=c["image_size"],
+                        fingers=fingers).replace("\n", " ")
 
 
 def _with_overrides(value: str, per_task) -> str:

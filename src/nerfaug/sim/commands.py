@@ -1,9 +1,10 @@
-"""`nerfaug sim <command>`: record, capture, groundtruth, preview, list (each takes one flat config)."""
+"""`nerfaug sim <command>`: record, capture, groundtruth, preview, list, gripper-mjcf (each takes one flat config)."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 from typing import Annotated
 
 import tyro
@@ -78,5 +79,36 @@ def run_list(cfg: Annotated[ListConfig, tyro.conf.OmitArgPrefixes]) -> dict:
     return info
 
 
+@dataclasses.dataclass
+class GripperMJCFConfig:
+    """Write the lab gripper's MJCF (fingers, wrist camera, lab lights; no scene) for `nerfaug augment --gripper-mjcf`."""
+
+    dataset: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="DEMOS")]
+    """A lab dataset: its wrist camera's intrinsics go into the MJCF."""
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))]
+    """The MJCF file to write."""
+
+
+def write_gripper_mjcf(dataset: Path, out: Path) -> Path:
+    """The lab's gripper alone (fingers, wrist camera with the dataset's intrinsics, the lab's lights) -> out."""
+    from nerfaug.data.atomic import atomic_write
+    from nerfaug.data.episodes import DatasetReader
+    from nerfaug.sim.scene import build_scene_xml
+
+    wrist = [c for c in DatasetReader(dataset).meta.cameras if c.mount == "wrist"]
+    if not wrist:
+        raise ValueError(f"{dataset}: no wrist camera in meta.json; the gripper MJCF is for redrawing a wrist view's fingers")
+    xml = build_scene_xml([], {"wrist": wrist[0].intrinsics}, with_lab=False)
+    atomic_write(out, lambda tmp: Path(tmp).write_text(xml))
+    return Path(out)
+
+
+def run_gripper_mjcf(cfg: Annotated[GripperMJCFConfig, tyro.conf.OmitArgPrefixes]) -> Path:
+    """The lab's gripper as an MJCF: `nerfaug sim gripper-mjcf DEMOS -o gripper.xml`."""
+    out = write_gripper_mjcf(cfg.dataset, cfg.out)
+    print(f"wrote {out} (camera 'wrist')")
+    return out
+
+
 COMMANDS = {"record": run_record, "capture": run_capture, "groundtruth": run_groundtruth, "preview": run_preview,
-            "list": run_list}
+            "list": run_list, "gripper-mjcf": run_gripper_mjcf}

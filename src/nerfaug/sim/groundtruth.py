@@ -7,7 +7,9 @@ and rendered with the dataset's cameras:
   object (`extras/mask_obj_<cam>`) and of the gripper (`extras/mask_gripper_<cam>`) from MuJoCo segmentation;
 - `OUT/novel_<name>/`: the scene with a novel object where the augmentation assumes it is: resting at the
   original's initial pose, rigid in the gripper from the grasp (`T_gripper_obj` frozen, eq. 3), left where it
-  was released; plus `extras/mask_novel_<cam>` and `extras/T_world_novel`.
+  was released; while it is held each finger pad is moved to touch it, as a real grasp of it would leave them
+  (`--no-close-fingers`: the demo's fingers); plus `extras/mask_novel_<cam>`, `extras/T_world_novel` and
+  `extras/gripper_opening_novel`.
 
 Grasp and release times come from the simulator's contacts (`extras/obj_held`), i.e. what a perfect grasp
 detector would report. Both outputs are episode datasets (nerfaug.data) with the source's cameras and actions.
@@ -38,6 +40,8 @@ class GroundTruthConfig:
     """Episode indices to process (default: all)."""
     overwrite: bool = False
     """Replace existing ground-truth datasets at `out`."""
+    close_fingers: bool = True
+    """While the novel object is held, close (or open) each finger pad until it touches the novel object."""
 
 
 def held_intervals(held: np.ndarray, min_len: int = 3) -> list[tuple[int, int]]:
@@ -108,12 +112,60 @@ class _Replayer:
         return (np.isin(b, list(bodies)) * 255).astype(np.uint8)
 
 
-def _gt_meta(src, object_name: str, what: str):
+FAR = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, -5], [0, 0, 0, 1]])  # a pose below the floor, out of every ray
+
+
+def pad_contact(env, body: str, n: int = 5) -> list[float | None]:
+    """Where the left and right pads would touch `body`'s visual geoms when closing from fully open: the pad face's
+    distance from the tool centre point along the closing axis (metres; None where the rays miss the body). Rays
+    over the pad's face, from beyond the open pad inwards; only geom group 1 (object meshes) is hit."""
+    import mujoco
+
+    from nerfaug.sim.gripper import MAX_OPENING_M, PAD_HALF
+
+    m, d = env.model, env.data
+    target = m.body(body).id
+    T = env.T_world_gripper
+    start = 0.5 * MAX_OPENING_M + 0.01
+    groups = np.array([0, 1, 0, 0, 0, 0], np.uint8)
+    geom = np.zeros(1, np.int32)
+    out = []
+    for side in (+1, -1):
+        best = None
+        for x in np.linspace(-PAD_HALF[0], PAD_HALF[0], n):
+            for z in np.linspace(-PAD_HALF[2], PAD_HALF[2], n):
+                p = T[:3, :3] @ np.array([x, side * start, z]) + T[:3, 3]
+                dist = mujoco.mj_ray(m, d, p, T[:3, :3] @ np.array([0.0, -side, 0.0]), groups, 1, -1, geom)
+                if dist >= 0 and m.geom_bodyid[geom[0]] == target and dist < start:
+                    best = start - dist if best is None else max(best, start - dist)
+        out.append(best)
+    return out
+
+
+def close_pads_on(env, body: str, original_faces: list[float | None]) -> float:
+    """Move each pad to touch `body` as deep as it sinks into the original object in the recorded state
+    (`original_faces`: `pad_contact` on the original, alone; the soft contact presses the pads ~1-3 mm into a held
+    object); pads whose rays miss either stay. Returns the new opening."""
+    import mujoco
+
+    from nerfaug.sim.gripper import FINGER_TRAVEL_M
+
+    was = [env.data.joint(f"gripper/{n}_slide").qpos[0] for n in ("left", "right")]
+    for name, q, face, ref in zip(("left", "right"), was, pad_contact(env, body), original_faces):
+        if face is not None and ref is not None:
+            sink = ref - (FINGER_TRAVEL_M - q)  # how far the pad face is inside the original's surface
+            env.data.joint(f"gripper/{name}_slide").qpos[0] = float(np.clip(FINGER_TRAVEL_M - (face - sink), 0.0,
+                                                                             FINGER_TRAVEL_M))
+    mujoco.mj_forward(env.model, env.data)
+    return env.gripper_opening
+
+
+def _gt_meta(src, object_name: str, what: str, fingers: str = "the demo's"):
     from nerfaug.data.episodes import DatasetMeta
 
     extra = copy.deepcopy(src.extra)
     extra["ground_truth"] = {"what": what, "note": "kinematic replay of the recorded state; evaluation only",
-                             "source_object": src.object_name}
+                             "source_object": src.object_name, "fingers": fingers}
     return DatasetMeta(src.task, object_name, src.fps, src.support_z, src.cameras, src.action_space, extra)
 
 
@@ -136,8 +188,9 @@ def groundtruth(cfg: GroundTruthConfig) -> dict:
     cams = [c.name for c in meta.cameras]
     base = _Replayer(meta, None)
     w_none = DatasetWriter(cfg.out / "no_object", _gt_meta(meta, "no_object", "original object removed"), cfg.overwrite)
-    writers = {n: DatasetWriter(cfg.out / f"novel_{n}", _gt_meta(meta, n, f"novel object {n} at the assumed pose"),
-                                cfg.overwrite) for n in novel}
+    fingers = "closed on the novel object" if cfg.close_fingers else "the demo's"
+    writers = {n: DatasetWriter(cfg.out / f"novel_{n}", _gt_meta(meta, n, f"novel object {n} at the assumed pose",
+                                                                 fingers), cfg.overwrite) for n in novel}
     replays = {n: _Replayer(meta, n) for n in novel}
     max_diff = 0
     for i in track(indices, description=f"ground truth {meta.task}"):
@@ -164,20 +217,33 @@ def groundtruth(cfg: GroundTruthConfig) -> dict:
         w_none.add(Episode({c: np.stack(v) for c, v in frames.items()}, ep.T_world_gripper, ep.gripper_opening,
                            ep.actions, ep.T_world_obj0, ep.success, ep.seed, extras), index=i)
         T_wn = assumed_object_trajectory(ep, task.swap_role)
+        held = np.zeros(T, bool)  # the frames the assumed trajectory has the novel object in the gripper
+        if cfg.close_fingers and task.swap_role != "static" and "obj_held" in ep.extras:
+            for t0, t1 in held_intervals(ep.extras["obj_held"]):
+                held[t0:t1] = True
         for n, rp in replays.items():
             nf = {c: [] for c in cams}
             nm = {c: [] for c in cams}
+            opening = np.asarray(ep.gripper_opening, np.float64).copy()
             ghost = rp.env.model.body("ghost").id
             for t in range(T):
                 rp.set_frame(ep, t)
+                if held[t]:  # where the pads meet the original, the novel object out of the way
+                    rp.show_original(True)
+                    rp.env.set_body_pose("ghost", FAR)
+                    mujoco.mj_forward(rp.env.model, rp.env.data)
+                    faces = pad_contact(rp.env, "obj")
                 rp.show_original(False)
                 rp.env.set_body_pose("ghost", T_wn[t])
                 mujoco.mj_forward(rp.env.model, rp.env.data)
+                if held[t]:
+                    opening[t] = close_pads_on(rp.env, "ghost", faces)
                 for c in cams:
                     nf[c].append(rp.env.renderer.rgb(rp.env.data, c))
                     nm[c].append(rp.masks(c, [ghost]))
             ext = {f"mask_novel_{c}": np.stack(nm[c]) for c in cams}
             ext["T_world_novel"] = T_wn
+            ext["gripper_opening_novel"] = opening
             writers[n].add(Episode({c: np.stack(v) for c, v in nf.items()}, ep.T_world_gripper, ep.gripper_opening,
                                    ep.actions, ep.T_world_obj0, ep.success, ep.seed, ext), index=i)
     for r in [base, *replays.values()]:

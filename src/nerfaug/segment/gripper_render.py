@@ -1,0 +1,133 @@
+"""The fingers drawn from the gripper's model (MJCF) at any opening, seen from the wrist camera.
+
+The demos show the fingers at the opening the *original* object left them; a narrower novel object lets them
+close further (cook_with_pot: 6.0 cm on the soup can, 1.2 cm on the butter), a view the demos never hold.
+With the gripper's MJCF the fingers are rendered alone for any opening (colour, z-depth, mask), and augment
+draws them in place of the demo's (`augment.fingers`).
+
+Conventions the MJCF follows (the lab's gripper does: `nerfaug sim gripper-mjcf`): a body `root_body` with a free
+joint, whose frame is the gripper frame (`T_world_gripper`); the wrist camera on it under the dataset's camera
+name; slide joints `finger_joints` whose position is (max_opening - opening) / 2 each. The finger geoms are
+those of the bodies the slide joints move. The lights are the MJCF's; shadows are switched off (the fingers
+alone cast none that the scene would show, and a CPU renders ~6x faster without them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from nerfaug.geometry.camera import Intrinsics
+from nerfaug.geometry.se3 import R_to_quat_wxyz
+
+
+@dataclasses.dataclass(frozen=True)
+class GripperMJCF:
+    path: Path
+    root_body: str = "gripper"
+    finger_joints: tuple[str, ...] = ("gripper/left_slide", "gripper/right_slide")
+    max_opening_m: float = 0.085
+
+
+class GripperRenderer:
+    """`render(T_world_gripper [T, 4, 4], opening [T]) -> (mask bool, rgb uint8, depth float32)` per frame."""
+
+    def __init__(self, spec: GripperMJCF, camera: str, intr: Intrinsics, T_gripper_cam: np.ndarray) -> None:
+        from nerfaug.sim.render import ensure_gl_backend
+
+        ensure_gl_backend()
+        import mujoco
+
+        self._mj, self.spec, self.camera = mujoco, spec, camera
+        try:
+            m = mujoco.MjModel.from_xml_path(str(spec.path))
+        except Exception as e:  # mujoco raises ValueError for parse and compile errors alike
+            raise ValueError(f"{spec.path}: not a loadable MJCF ({e})") from None
+        self.model, self.data = m, mujoco.MjData(m)
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam < 0:
+            raise ValueError(f"{spec.path}: no camera {camera!r} (the dataset's wrist camera) in the gripper MJCF")
+        _check_intrinsics(m, cam, intr, spec.path)
+        root = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, spec.root_body)
+        free = [j for j in range(m.njnt) if m.jnt_bodyid[j] == root and m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        if root < 0 or not free:
+            raise ValueError(f"{spec.path}: expected a body {spec.root_body!r} with a free joint (the gripper frame)")
+        self._free = int(m.jnt_qposadr[free[0]])
+        self._slides, finger_bodies = [], set()
+        for name in spec.finger_joints:
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if j < 0 or m.jnt_type[j] != mujoco.mjtJoint.mjJNT_SLIDE:
+                raise ValueError(f"{spec.path}: expected a slide joint {name!r} (a finger)")
+            self._slides.append((int(m.jnt_qposadr[j]), m.jnt_range[j].copy()))
+            finger_bodies.add(int(m.jnt_bodyid[j]))
+        parents = m.body_parentid
+        moved = lambda b: b in finger_bodies or (b > 0 and moved(int(parents[b])))  # noqa: E731
+        self._finger_geoms = np.array([g for g in range(m.ngeom) if moved(int(m.geom_bodyid[g]))])
+        self._pose(np.eye(4), spec.max_opening_m)
+        _check_mount(self.data, cam, T_gripper_cam, spec.path)
+        m.light_castshadow[:] = 0
+        q = m.vis.quality
+        self._rgb = mujoco.Renderer(m, intr.height, intr.width)
+        old, q.offsamples = q.offsamples, 0  # ids and depth without multisample blending at the edges
+        try:
+            self._plain = mujoco.Renderer(m, intr.height, intr.width)
+        finally:
+            q.offsamples = old
+
+    def _pose(self, T_world_gripper: np.ndarray, opening: float) -> None:
+        d, a = self.data, self._free
+        d.qpos[a:a + 3] = T_world_gripper[:3, 3]
+        d.qpos[a + 3:a + 7] = R_to_quat_wxyz(T_world_gripper[:3, :3])
+        for adr, (lo, hi) in self._slides:
+            d.qpos[adr] = float(np.clip(0.5 * (self.spec.max_opening_m - opening), lo, hi))
+        self._mj.mj_forward(self.model, d)
+
+    def render(self, T_world_gripper: np.ndarray, opening: np.ndarray, colour: bool = True):
+        """-> mask bool [T, H, W] (finger geoms), rgb uint8 [T, H, W, 3] (zeros when not colour), depth float32
+        [T, H, W] (camera z-depth in metres on the fingers, 0 elsewhere)."""
+        T = len(opening)
+        r, p = self._rgb, self._plain
+        H, W = p.height, p.width
+        mask, rgb, depth = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
+        for t in range(T):
+            self._pose(np.asarray(T_world_gripper[t], np.float64), float(opening[t]))
+            p.enable_segmentation_rendering()
+            p.update_scene(self.data, self.camera)
+            seg = p.render()
+            p.disable_segmentation_rendering()
+            m = np.isin(seg[..., 0], self._finger_geoms) & (seg[..., 1] == int(self._mj.mjtObj.mjOBJ_GEOM))
+            mask[t] = m
+            if colour:
+                p.enable_depth_rendering()
+                p.update_scene(self.data, self.camera)
+                depth[t] = np.where(m, p.render(), 0.0)
+                p.disable_depth_rendering()
+                r.update_scene(self.data, self.camera)
+                rgb[t] = r.render()
+        return mask, rgb, depth
+
+    def close(self) -> None:
+        self._rgb.close()
+        self._plain.close()
+
+
+def _check_intrinsics(m, cam: int, intr: Intrinsics, path) -> None:
+    """The MJCF's camera must image like the dataset's (else the fingers land on other pixels)."""
+    if m.cam_sensorsize[cam].any():
+        fx, fy = m.cam_intrinsic[cam][:2] / m.cam_sensorsize[cam] * m.cam_resolution[cam]
+    else:
+        fx = fy = 0.5 * intr.height / math.tan(0.5 * math.radians(float(m.cam_fovy[cam])))
+    if abs(fx - intr.fx) > 0.01 * intr.fx or abs(fy - intr.fy) > 0.01 * intr.fy:
+        raise ValueError(f"{path}: its camera has focal lengths ({fx:.1f}, {fy:.1f}) px at {intr.width}x{intr.height}, "
+                         f"the dataset's ({intr.fx:.1f}, {intr.fy:.1f}); write the MJCF for these intrinsics")
+
+
+def _check_mount(d, cam: int, T_gripper_cam: np.ndarray, path) -> None:
+    """With the gripper at the origin the camera must sit at the dataset's T_gripper_cam (OpenCV axes)."""
+    R_mj = d.cam_xmat[cam].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])  # MuJoCo cameras look down -z, y up
+    if np.abs(d.cam_xpos[cam] - T_gripper_cam[:3, 3]).max() > 1e-3 or np.abs(R_mj - T_gripper_cam[:3, :3]).max() > 1e-2:
+        raise ValueError(f"{path}: its wrist camera sits at {np.round(d.cam_xpos[cam], 4).tolist()} in the gripper "
+                         f"frame, the dataset's at {np.round(T_gripper_cam[:3, 3], 4).tolist()} (or turned otherwise)")

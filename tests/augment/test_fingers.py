@@ -1,0 +1,70 @@
+"""The novel object's grasp width, the fingers' opening over time, and the layer swap, by hand."""
+
+import numpy as np
+
+from nerfaug.augment.fingers import grasp_width_m, novel_opening, refit
+from nerfaug.geometry.pose_chain import GraspEvent
+from nerfaug.geometry.se3 import make_T, rot_z
+
+CELL = 0.001
+
+
+def _box_points(hx, hy, hz):
+    g = [np.arange(-h + CELL / 2, h, CELL) for h in (hx, hy, hz)]
+    return np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3)
+
+
+def test_grasp_width_is_the_extent_between_the_pads():
+    pts = _box_points(0.02, 0.01, 0.04)  # 4 cm along x, 2 cm along y, 8 cm tall, centred on the tool centre point
+    assert abs(grasp_width_m(pts, np.eye(4), 0.011, 0.019, CELL) - 0.02) < 1e-9
+    turned = make_T(rot_z(np.pi / 2), [0.0, 0.0, 0.0])  # the 4 cm side now across the pads
+    assert abs(grasp_width_m(pts, turned, 0.011, 0.019, CELL) - 0.04) < 1e-9
+    below = make_T(np.eye(3), [0.0, 0.0, 0.1])  # the object 10 cm beyond the fingertips: nothing between the pads
+    assert grasp_width_m(pts, below, 0.011, 0.019, CELL) is None
+
+
+def _signal():
+    w = np.full(40, 0.085)
+    w[10:12] = [0.075, 0.065]
+    w[12:30] = 0.06
+    w[30:32] = [0.07, 0.08]
+    return w
+
+
+def test_opening_follows_the_novel_width_while_held_at_the_fingers_speed():
+    w = _signal()
+    T = np.repeat(np.eye(4)[None], len(w), 0)
+    out = novel_opening(w, [GraspEvent(12, 30, True)], T, T, lambda T_go: 0.02)
+    speed = 0.01  # the demo's fastest change per step
+    np.testing.assert_allclose(out[:12], w[:12])
+    np.testing.assert_allclose(out[12:16], [0.055, 0.045, 0.035, 0.025])  # closing on, one step of `speed` each
+    np.testing.assert_allclose(out[16:30], 0.02)
+    np.testing.assert_allclose(out[30:35], [0.03, 0.04, 0.05, 0.06, 0.07])  # opening after the release
+    assert np.abs(np.diff(out)).max() <= speed + 1e-12
+    np.testing.assert_allclose(novel_opening(w, [GraspEvent(12, 30, False)], T, T, lambda T_go: 0.02), w)
+    np.testing.assert_allclose(novel_opening(w, [GraspEvent(12, 30, True)], T, T, lambda T_go: None), w)
+    wide = novel_opening(w, [GraspEvent(12, 30, True)], T, T, lambda T_go: 0.2)
+    assert wide.max() <= 0.085  # no wider than the gripper opens
+
+
+def test_with_the_originals_width_the_demos_opening_is_shifted_by_the_difference():
+    w = _signal()
+    T = np.repeat(np.eye(4)[None], len(w), 0)
+    ev = [GraspEvent(12, 30, True)]
+    out = novel_opening(w, ev, T, T, lambda T_go: 0.02, lambda T_go: 0.063)  # the pads stop 3 mm inside the can
+    np.testing.assert_allclose(out[18:30], 0.06 - 0.043)
+    np.testing.assert_allclose(novel_opening(w, ev, T, T, lambda T_go: 0.02, lambda T_go: None), w)
+
+
+def test_refit_moves_the_fingers_and_the_occluder():
+    bg = np.full((1, 2, 3, 3), 10, np.uint8)
+    occ = np.array([[[255, 255, 0], [0, 0, 255]]], np.uint8)  # (0,0), (0,1) old fingers; (1,2) the palm
+    depth = np.array([[[0.1, 0.1, 0.0], [0.0, 0.0, 0.0]]], np.float32)
+    old = np.array([[[True, True, False], [False, False, False]]])
+    new = np.array([[[False, True, True], [False, False, False]]])
+    rgb, ndepth = np.full((1, 2, 3, 3), 200, np.uint8), np.full((1, 2, 3), 0.12, np.float32)
+    fill = np.full((1, 2, 3, 3), 50, np.uint8)
+    b, o, d = refit(bg, occ, depth, old, new, rgb, ndepth, fill)
+    np.testing.assert_array_equal(b[0, :, :, 0], [[50, 200, 200], [10, 10, 10]])
+    np.testing.assert_array_equal(o[0], [[0, 255, 255], [0, 0, 255]])
+    np.testing.assert_allclose(d[0], [[0.0, 0.12, 0.12], [0.0, 0.0, 0.0]])

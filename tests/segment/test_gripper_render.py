@@ -1,0 +1,71 @@
+"""The fingers rendered from the gripper's MJCF against the lab's own renders of its gripper."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nerfaug.geometry.camera import d455_intrinsics, intrinsics_from_fovy
+from nerfaug.segment.gripper_render import GripperMJCF, GripperRenderer
+from nerfaug.sim.gripper import MAX_OPENING_M, T_gripper_cam_default
+from nerfaug.sim.scene import build_scene_xml
+
+SIZE = 64
+FINGER_GEOMS = [f"gripper/{s}_{p}" for s in ("left", "right") for p in ("pad", "link", "knuckle")]
+
+
+@pytest.fixture(scope="module")
+def mjcf(tmp_path_factory):
+    p = tmp_path_factory.mktemp("grip") / "gripper.xml"
+    p.write_text(build_scene_xml([], {"wrist": d455_intrinsics(SIZE, SIZE)}, with_lab=False))
+    return p
+
+
+def _lab_fingers(env, opening: float) -> np.ndarray:
+    """The lab's wrist view with the fingers set to `opening`: pixels whose visible geom is a finger's."""
+    for s in ("left", "right"):
+        env.data.joint(f"gripper/{s}_slide").qpos[0] = 0.5 * (MAX_OPENING_M - opening)
+    env._mj.mj_forward(env.model, env.data)
+    ids = env.renderer.geom_ids(env.data, "wrist")
+    return np.isin(ids, [env.model.geom(n).id for n in FINGER_GEOMS])
+
+
+def test_rendered_fingers_cover_the_labs_fingers_at_every_opening(mjcf):
+    from nerfaug.sim.env import LabEnv
+
+    intr = d455_intrinsics(SIZE, SIZE)
+    env = LabEnv("lift_up_high", cameras={"wrist": intr}, shadows=False)
+    env.reset(0)
+    r = GripperRenderer(GripperMJCF(mjcf), "wrist", intr, T_gripper_cam_default())
+    openings = np.array([0.085, 0.06, 0.03, 0.012])
+    T = np.repeat(env.T_world_gripper[None], len(openings), 0)
+    mask, rgb, depth = r.render(T, openings)
+    centre = []
+    for k, w in enumerate(openings):
+        want = _lab_fingers(env, float(w))
+        iou = (mask[k] & want).sum() / (mask[k] | want).sum()
+        assert iou > 0.95, (w, iou)
+        assert (depth[k][mask[k]] > 0.03).all() and (depth[k][mask[k]] < 0.3).all() and (depth[k][~mask[k]] == 0).all()
+        assert rgb[k][mask[k]].mean() > 5  # lit, not black
+        centre.append(np.abs(np.nonzero(mask[k])[1] + 0.5 - intr.cx).mean())
+    assert all(a > b for a, b in zip(centre, centre[1:]))  # closing brings the fingers to the image's centre column
+    r.close()
+    env.close()
+
+
+def test_an_mjcf_that_does_not_fit_the_dataset_is_refused(mjcf, tmp_path):
+    intr, T_gc = d455_intrinsics(SIZE, SIZE), T_gripper_cam_default()
+    with pytest.raises(ValueError, match="no camera 'static'"):
+        GripperRenderer(GripperMJCF(mjcf), "static", intr, T_gc)
+    with pytest.raises(ValueError, match="focal lengths"):
+        GripperRenderer(GripperMJCF(mjcf), "wrist", intrinsics_from_fovy(SIZE, SIZE, 40.0), T_gc)
+    moved = T_gc.copy()
+    moved[0, 3] += 0.01
+    with pytest.raises(ValueError, match="wrist camera sits at"):
+        GripperRenderer(GripperMJCF(mjcf), "wrist", intr, moved)
+    with pytest.raises(ValueError, match="slide joint 'nope'"):
+        GripperRenderer(GripperMJCF(mjcf, finger_joints=("nope",)), "wrist", intr, T_gc)
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body name='x'>")
+    with pytest.raises(ValueError, match="not a loadable MJCF"):
+        GripperRenderer(GripperMJCF(bad), "wrist", intr, T_gc)
