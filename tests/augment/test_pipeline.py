@@ -95,6 +95,10 @@ def test_bad_inputs_are_clear(lab, tmp_path):
         AugmentConfig(dataset=demos, objects=[model], erase_cache=cache, out=demos)
     with pytest.raises(ValueError, match="finger-depth-bias-m"):
         _cfg(root, demos, model, cache, finger_depth_bias_m=-0.001)
+    with pytest.raises(FileNotFoundError, match="gripper.xml does not exist"):
+        _cfg(root, demos, model, cache, gripper_mjcf=tmp_path / "gripper.xml")
+    with pytest.raises(ValueError, match="pad-half-xz-m"):
+        _cfg(root, demos, model, cache, pad_half_xz_m=(0.011, 0.0))
 
     @dataclasses.dataclass
     class _InMillimetres:

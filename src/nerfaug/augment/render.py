@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 import torch
 
@@ -158,6 +159,7 @@ def _refit_fingers(refit: FingerRefit, cam, episode, T_wo, events, T_wc, bg, occ
         return bg, occ, occ_depth
     r = refit.renderers[cam.name]
     old, _, _ = r.render(episode.T_world_gripper[ts], w[ts], colour=False)
+    old = np.stack([cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0 for m in old])  # + antialiased rims
     new, rgb, depth = r.render(episode.T_world_gripper[ts], w_new[ts])
     left = old & ~new
     if refit.background is not None:
@@ -166,10 +168,9 @@ def _refit_fingers(refit: FingerRefit, cam, episode, T_wo, events, T_wc, bg, occ
 
         fill = render_background(refit.background, cam.intrinsics, T_wc[ts], left, unit_rays_cam(cam.intrinsics), opts.device)
     else:
-        import cv2
-
         fill = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(bg[ts], left | old)])
     bg, occ = bg.copy(), occ.copy()
     occ_depth = np.zeros(occ.shape, np.float32) if occ_depth is None else occ_depth.astype(np.float32)
-    bg[ts], occ[ts], occ_depth[ts] = Fg.refit(bg[ts], occ[ts], occ_depth[ts], old, new, rgb, depth, fill)
+    exact = np.where(new, np.maximum(depth - opts.finger_depth_bias_m, 1e-4), 0.0)  # the bias is for estimated planes
+    bg[ts], occ[ts], occ_depth[ts] = Fg.refit(bg[ts], occ[ts], occ_depth[ts], old, new, rgb, exact, fill)
     return bg, occ, occ_depth

@@ -72,9 +72,10 @@ class AugmentBenchConfig:
     """First recording seed."""
     fast_erase: bool = False
     """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
-    redraw_fingers: bool = True
+    redraw_fingers: bool = False
     """Augment with the lab gripper's MJCF (`augment --gripper-mjcf`): the wrist view's fingers closed on the novel
-    object. The ground truth has them closed on it either way (`sim groundtruth --close-fingers`)."""
+    object (off, as in augment and bench policy by default). The ground truth has them closed on it either way
+    (`sim groundtruth --close-fingers`)."""
     quick: bool = False
     """Smoke settings: at most 2 demos, 40 views, 15 s NeRFs, --fast-erase, the first novel object only unless
     --objects says otherwise."""
