@@ -50,3 +50,22 @@ def test_capture_config_errors():
         CaptureConfig(out=Path("x"), views=2)
     with pytest.raises(ValueError, match="unknown object"):
         CaptureConfig(out=Path("x"), object="nope")
+
+
+def test_gripper_mjcf_needs_a_wrist_camera(tmp_path):
+    import numpy as np
+    import pytest
+
+    from nerfaug.data.episodes import CameraSpec, DatasetMeta, DatasetWriter, Episode
+    from nerfaug.geometry.camera import intrinsics_from_fovy
+    from nerfaug.sim.commands import write_gripper_mjcf
+
+    meta = DatasetMeta(task="lift_up_high", object_name="orange_juice", fps=10.0, support_z=0.0,
+                       cameras=[CameraSpec("static", intrinsics_from_fovy(16, 16, 60.0), "static", T_world_cam=np.eye(4))])
+    DatasetWriter(tmp_path / "demos", meta).add(Episode(frames={"static": np.zeros((2, 16, 16, 3), np.uint8)},
+                                                        T_world_gripper=np.tile(np.eye(4), (2, 1, 1)),
+                                                        gripper_opening=np.zeros(2, np.float32),
+                                                        actions=np.zeros((2, 7), np.float32)))
+    with pytest.raises(ValueError, match="no wrist camera"):
+        write_gripper_mjcf(tmp_path / "demos", tmp_path / "gripper.xml")
+    assert not (tmp_path / "gripper.xml").exists()
