@@ -36,7 +36,7 @@ class GripperRenderer:
     """`render(T_world_gripper [T, 4, 4], opening [T]) -> (mask bool, rgb uint8, depth float32)` per frame."""
 
     def __init__(self, spec: GripperMJCF, camera: str, intr: Intrinsics, T_gripper_cam: np.ndarray) -> None:
-        from nerfaug.sim.render import ensure_gl_backend
+        from nerfaug.sim.render import CameraRenderer, ensure_gl_backend
 
         ensure_gl_backend()
         import mujoco
@@ -69,13 +69,7 @@ class GripperRenderer:
         self._pose(np.eye(4), spec.max_opening_m)
         _check_mount(self.data, cam, T_gripper_cam, spec.path)
         m.light_castshadow[:] = 0
-        q = m.vis.quality
-        self._rgb = mujoco.Renderer(m, intr.height, intr.width)
-        old, q.offsamples = q.offsamples, 0  # ids and depth without multisample blending at the edges
-        try:
-            self._plain = mujoco.Renderer(m, intr.height, intr.width)
-        finally:
-            q.offsamples = old
+        self._cams = CameraRenderer(m, {camera: intr})
 
     def _pose(self, T_world_gripper: np.ndarray, opening: float) -> None:
         d, a = self.data, self._free
@@ -88,30 +82,19 @@ class GripperRenderer:
     def render(self, T_world_gripper: np.ndarray, opening: np.ndarray, colour: bool = True):
         """-> mask bool [T, H, W] (finger geoms), rgb uint8 [T, H, W, 3] (zeros when not colour), depth float32
         [T, H, W] (camera z-depth in metres on the fingers, 0 elsewhere)."""
-        T = len(opening)
-        r, p = self._rgb, self._plain
-        H, W = p.height, p.width
+        T, cams = len(opening), self._cams
+        H, W = cams.intrinsics[self.camera].height, cams.intrinsics[self.camera].width
         mask, rgb, depth = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
         for t in range(T):
             self._pose(np.asarray(T_world_gripper[t], np.float64), float(opening[t]))
-            p.enable_segmentation_rendering()
-            p.update_scene(self.data, self.camera)
-            seg = p.render()
-            p.disable_segmentation_rendering()
-            m = np.isin(seg[..., 0], self._finger_geoms) & (seg[..., 1] == int(self._mj.mjtObj.mjOBJ_GEOM))
-            mask[t] = m
+            mask[t] = m = np.isin(cams.geom_ids(self.data, self.camera), self._finger_geoms)
             if colour:
-                p.enable_depth_rendering()
-                p.update_scene(self.data, self.camera)
-                depth[t] = np.where(m, p.render(), 0.0)
-                p.disable_depth_rendering()
-                r.update_scene(self.data, self.camera)
-                rgb[t] = r.render()
+                depth[t] = np.where(m, cams.depth(self.data, self.camera), 0.0)
+                rgb[t] = cams.rgb(self.data, self.camera)
         return mask, rgb, depth
 
     def close(self) -> None:
-        self._rgb.close()
-        self._plain.close()
+        self._cams.close()
 
 
 def _check_intrinsics(m, cam: int, intr: Intrinsics, path) -> None:

@@ -25,6 +25,8 @@ from typing import Annotated
 import numpy as np
 import tyro
 
+from nerfaug.geometry.se3 import make_T
+
 
 @dataclasses.dataclass
 class GroundTruthConfig:
@@ -112,7 +114,7 @@ class _Replayer:
         return (np.isin(b, list(bodies)) * 255).astype(np.uint8)
 
 
-FAR = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, -5], [0, 0, 0, 1]])  # a pose below the floor, out of every ray
+FAR = make_T(np.eye(3), [0.0, 0.0, -5.0])  # a pose below the floor, out of every ray
 
 
 def pad_contact(env, body: str, n: int = 5) -> list[float | None]:

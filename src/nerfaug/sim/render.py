@@ -100,6 +100,17 @@ class CameraRenderer:
         ids[seg[..., 1] != int(self._mj.mjtObj.mjOBJ_GEOM)] = -1
         return ids
 
+    def depth(self, data, camera: str, option=None) -> np.ndarray:
+        """float32 [H, W]: camera z-depth in metres (MuJoCo's linearised depth buffer, no multisampling)."""
+        r = self._seg_renderer(camera)
+        r.enable_depth_rendering()
+        try:
+            r.update_scene(data, camera, self.option if option is None else option)
+            z = r.render()
+        finally:
+            r.disable_depth_rendering()
+        return z.astype(np.float32)
+
     def close(self) -> None:
         for r in self._renderers.values():
             r.close()
