@@ -87,29 +87,26 @@ class CameraRenderer:
                 q.offsamples = old
         return self._renderers[key]
 
-    def geom_ids(self, data, camera: str, option=None) -> np.ndarray:
-        """int32 [H, W]: the visible geom's id per pixel, -1 where nothing (or a non-geom) is seen."""
+    def _plain_render(self, data, camera: str, option, mode: str) -> np.ndarray:
+        """One render of the non-multisampled context in `mode` ('segmentation' or 'depth')."""
         r = self._seg_renderer(camera)
-        r.enable_segmentation_rendering()
+        getattr(r, f"enable_{mode}_rendering")()
         try:
             r.update_scene(data, camera, self.option if option is None else option)
-            seg = r.render()
+            return r.render()
         finally:
-            r.disable_segmentation_rendering()
+            getattr(r, f"disable_{mode}_rendering")()
+
+    def geom_ids(self, data, camera: str, option=None) -> np.ndarray:
+        """int32 [H, W]: the visible geom's id per pixel, -1 where nothing (or a non-geom) is seen."""
+        seg = self._plain_render(data, camera, option, "segmentation")
         ids = seg[..., 0].astype(np.int32)
         ids[seg[..., 1] != int(self._mj.mjtObj.mjOBJ_GEOM)] = -1
         return ids
 
     def depth(self, data, camera: str, option=None) -> np.ndarray:
         """float32 [H, W]: camera z-depth in metres (MuJoCo's linearised depth buffer, no multisampling)."""
-        r = self._seg_renderer(camera)
-        r.enable_depth_rendering()
-        try:
-            r.update_scene(data, camera, self.option if option is None else option)
-            z = r.render()
-        finally:
-            r.disable_depth_rendering()
-        return z.astype(np.float32)
+        return self._plain_render(data, camera, option, "depth").astype(np.float32)
 
     def close(self) -> None:
         for r in self._renderers.values():
