@@ -69,3 +69,32 @@ def test_an_mjcf_that_does_not_fit_the_dataset_is_refused(mjcf, tmp_path):
     bad.write_text("<mujoco><worldbody><body name='x'>")
     with pytest.raises(ValueError, match="not a loadable MJCF"):
         GripperRenderer(GripperMJCF(bad), "wrist", intr, T_gc)
+
+
+def test_the_whole_gripper_seen_from_a_static_camera_matches_the_labs(mjcf):
+    from nerfaug.sim.env import LabEnv
+    from nerfaug.sim.scene import T_WORLD_STATIC_CAM
+
+    intr = d455_intrinsics(SIZE, SIZE)
+    env = LabEnv("lift_up_high", cameras={"wrist": intr, "static": intr}, shadows=False)
+    env.reset(0)
+    r = GripperRenderer(GripperMJCF(mjcf), "static", intr, T_WORLD_STATIC_CAM, mount="static")
+    m = env.model
+    root = m.body("gripper").id
+    robot = [g for g in range(m.ngeom) if root in (m.geom_bodyid[g], m.body_parentid[m.geom_bodyid[g]])]
+    for w in (0.085, 0.02):
+        for s in ("left", "right"):
+            env.data.joint(f"gripper/{s}_slide").qpos[0] = 0.5 * (MAX_OPENING_M - w)
+        env._mj.mj_forward(m, env.data)
+        want = np.isin(env.renderer.geom_ids(env.data, "static"), robot)
+        mask, _, depth = r.render(env.T_world_gripper[None], np.array([w]), colour=False, whole=True)
+        assert want.sum() > 30 and (mask[0] & want).sum() / (mask[0] | want).sum() > 0.95, w
+        lab_depth = env.renderer.depth(env.data, "static")
+        both = mask[0] & want
+        assert np.median(np.abs(depth[0][both] - lab_depth[both])) < 0.005
+        fingers, _, _ = r.render(env.T_world_gripper[None], np.array([w]), colour=False, depth=False)
+        assert 0 < fingers.sum() < mask.sum()  # the default mask is the fingers alone
+    with pytest.raises(ValueError, match="mount must be"):
+        GripperRenderer(GripperMJCF(mjcf), "static", intr, T_WORLD_STATIC_CAM, mount="ceiling")
+    r.close()
+    env.close()

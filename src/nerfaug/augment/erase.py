@@ -43,7 +43,7 @@ def load_original(path: Path, meta, cfg: EraseConfig):
 
 
 def _check_inputs(reader: DatasetReader, cfg: EraseConfig):
-    """Everything that can be checked before anything is written. Returns (model, prompts, sam, hashes)."""
+    """Everything that can be checked before anything is written. Returns (model, prompts, sam, robot, hashes)."""
     meta = reader.meta
     if not len(reader):
         raise ValueError(f"erase: {reader.root} has no episodes")
@@ -72,7 +72,21 @@ def _check_inputs(reader: DatasetReader, cfg: EraseConfig):
 
             sam = SamSegmenter(cfg.sam_checkpoint, cfg.sam_model_type, cfg.device)
             hashes["sam_hash"] = model_info.file_hash(cfg.sam_checkpoint)
-    return model, prompts, sam, hashes
+    robot = None
+    if cfg.gripper_mjcf is not None:
+        robot = gripper_renderers(cfg.gripper_mjcf, meta)
+        hashes["gripper_mjcf_hash"] = model_info.file_hash(cfg.gripper_mjcf)
+    return model, prompts, sam, robot, hashes
+
+
+def gripper_renderers(path: Path, meta) -> dict:
+    """{camera: GripperRenderer} of the gripper MJCF for every camera of the dataset (refused when it does not fit)."""
+    from nerfaug.segment.gripper_render import GripperMJCF, GripperRenderer
+
+    spec = GripperMJCF(Path(path))
+    return {c.name: GripperRenderer(spec, c.name, c.intrinsics,
+                                    c.T_gripper_cam if c.mount == "wrist" else c.T_world_cam, c.mount)
+            for c in meta.cameras}
 
 
 def load_prompts_per_camera(path: Path, meta) -> dict:
@@ -151,6 +165,8 @@ def _save_stage(path: Path, st: dict) -> None:
     arrays = {"T_world_obj": st["T_world_obj"], "grasp_events_json": np.array(json.dumps(events_to_json(st["grasp_events"])))}
     for cam, m in st["mask"].items():
         arrays[f"mask/{cam}"], arrays[f"front/{cam}"], arrays[f"gain/{cam}"] = m, st["front"][cam], st["gain"][cam]
+    for cam, m in st.get("robot", {}).items():
+        arrays[f"robot/{cam}"], arrays[f"robot_depth/{cam}"] = m, st["robot_depth"][cam]
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, **arrays)
@@ -161,7 +177,9 @@ def _unpack_stage(d: dict, meta) -> dict:
     return {"T_world_obj": d["T_world_obj"], "grasp_events": d["grasp_events"],
             "mask": {c.name: d[f"mask/{c.name}"] for c in meta.cameras},
             "front": {c.name: d[f"front/{c.name}"] for c in meta.cameras},
-            "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras}}
+            "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras},
+            "robot": {c.name: d[f"robot/{c.name}"] for c in meta.cameras if f"robot/{c.name}" in d},
+            "robot_depth": {c.name: d[f"robot_depth/{c.name}"] for c in meta.cameras if f"robot_depth/{c.name}" in d}}
 
 
 def _load_episode(reader: DatasetReader, i: int):
@@ -191,7 +209,7 @@ def _run(cfg: EraseConfig, progress) -> dict:
     t_start = time.perf_counter()
     reader = DatasetReader(cfg.dataset)
     meta = reader.meta
-    model, prompts, sam, hashes = _check_inputs(reader, cfg)
+    model, prompts, sam, robot, hashes = _check_inputs(reader, cfg)
     key_inputs = {**hashes, "config": cfg.key_dict(), "code_version": nerfaug.__version__, "cache_version": VERSION}
     key = hashlib.sha256(json.dumps(key_inputs, sort_keys=True).encode()).hexdigest()
     inputs = {k: v for k, v in key_inputs.items() if k != "config"}
@@ -202,7 +220,10 @@ def _run(cfg: EraseConfig, progress) -> dict:
                 "stage_keys": stage_keys,
                 "dataset": str(Path(cfg.dataset).resolve()), "task": meta.task, "object_name": meta.object_name,
                 "cameras": [c.name for c in meta.cameras], "episodes": list(reader.indices), "fill": cfg.fill,
-                "original": str(cfg.original) if cfg.original else None}
+                "original": str(cfg.original) if cfg.original else None,
+                "gripper_mjcf": str(Path(cfg.gripper_mjcf).resolve()) if cfg.gripper_mjcf else None,
+                # exact: the occluders' depth is the gripper's own (MJCF); estimated: the fingers' planes
+                "occluder_depth": "exact" if cfg.gripper_mjcf else "finger_planes"}
     if model is not None:
         meta_doc["original_height_m"] = model_info.height_m(model)
         meta_doc["original_half_extent_xy_m"] = list(model_info.half_extent_xy_m(model))
@@ -230,7 +251,7 @@ def _run(cfg: EraseConfig, progress) -> dict:
         if _stage_ok(stage_file(root, i)) is None:
             computed["masks"] = True
             ep = _load_episode(reader, i)
-            _save_stage(stage_file(root, i), S.episode_masks(meta, ep, i, cfg, model, radius, prompts, sam))
+            _save_stage(stage_file(root, i), S.episode_masks(meta, ep, i, cfg, model, radius, prompts, sam, robot))
         tick(1, f"masks, episode {i}")
     if computed["masks"]:
         timings["masks_s"] = time.perf_counter() - t0
@@ -269,7 +290,7 @@ def _run(cfg: EraseConfig, progress) -> dict:
             ep = _load_episode(reader, i)
             st = _stage_ok(stage_file(root, i))
             if st is None:  # deleted or corrupted since step 1
-                st = S.episode_masks(meta, ep, i, cfg, model, radius, prompts, sam)
+                st = S.episode_masks(meta, ep, i, cfg, model, radius, prompts, sam, robot)
             else:
                 st = _unpack_stage(st, meta)
             write_episode(root, i, S.erase_episode(meta, ep, st, occluders, bg, cfg))
@@ -280,6 +301,8 @@ def _run(cfg: EraseConfig, progress) -> dict:
     meta_doc["complete"] = True
     meta_doc["timings_s"] = timings
     write_json(root / META, meta_doc)
+    for r in (robot or {}).values():
+        r.close()
     return {"cache": str(root), "key": key, "resumed": resumed, "episodes": len(reader),
             "frames_erased_now": frames, "seconds": time.perf_counter() - t_start, **timings}
 
@@ -320,7 +343,7 @@ def _collect(reader: DatasetReader, root: Path, meta, cfg, max_frames_per_cam: i
 
     total = sum(reader.length(i) for i in reader.indices)
     stride = max(cfg.bg_frame_stride, int(np.ceil(total / max_frames_per_cam)))
-    samples = {c.name: {"frames": [], "opening": [], "mask": [], "front": [], "T_world_cam": []}
+    samples = {c.name: {"frames": [], "opening": [], "mask": [], "front": [], "robot": [], "T_world_cam": []}
                for c in meta.cameras}
     rng = np.random.default_rng(cfg.seed)
     for i in reader.indices:
@@ -337,5 +360,7 @@ def _collect(reader: DatasetReader, root: Path, meta, cfg, max_frames_per_cam: i
             s["opening"].append(ep.gripper_opening[pick])
             s["mask"].append(st["mask"][c.name][pick])
             s["front"].append(st["front"][c.name][pick])
+            if c.name in st["robot"]:
+                s["robot"].append(st["robot"][c.name][pick])
             s["T_world_cam"].append(poses[c.name][pick])
     return samples

@@ -15,7 +15,7 @@ from nerfaug.segment.object_masks import MaskOptions
 
 # Fields that do not change what is computed: left out of the cache key.
 # Input files enter the key by their content hash, not their path.
-NOT_IN_KEY = ("dataset", "out", "device", "threads", "rebuild", "original", "prompts", "sam_checkpoint")
+NOT_IN_KEY = ("dataset", "out", "device", "threads", "rebuild", "original", "prompts", "sam_checkpoint", "gripper_mjcf")
 # The fields each cached stage depends on (besides the inputs and the stages before it): changing a later
 # stage's field keeps the earlier stages' files.
 STAGE_FIELDS = {
@@ -83,6 +83,11 @@ class EraseConfig:
     model's render under grasp slip leaves too many of their own pixels unexplained)."""
     fill_grow_px: int = 2
     """The filled region is the object mask grown by this many pixels (covers its soft edge and shadow line)."""
+    gripper_mjcf: Path | None = None
+    """The gripper's MJCF (`nerfaug sim gripper-mjcf` writes the lab's; conventions in `segment.gripper_render`):
+    the whole gripper is rendered at every frame's pose and opening in every camera, and what of it is nearer
+    than the original object's render is its exact occluder mask and depth, in place of the masks estimated from
+    the demos (still pixels in a wrist view, a plate difference in a static view)."""
     gripper_bins: int = GripperMaskConfig.n_bins
     """Gripper-opening bins for the finger masks of wrist cameras."""
     gripper_change_threshold: float = GripperMaskConfig.change_threshold
@@ -147,7 +152,7 @@ class EraseConfig:
         if not abs(self.finger_plane_offset_m) <= 0.05:  # also refuses nan
             raise ValueError(f"erase: --finger-plane-offset-m is metres beyond the pads' inner faces, within +-0.05; "
                              f"got {self.finger_plane_offset_m}")
-        for p in (self.original, self.prompts, self.sam_checkpoint):
+        for p in (self.original, self.prompts, self.sam_checkpoint, self.gripper_mjcf):
             if p is not None and not Path(p).exists():
                 raise FileNotFoundError(f"erase: {p} does not exist")
         if Path(self.out).resolve() == Path(self.dataset).resolve():

@@ -1,8 +1,9 @@
 """The erase stage's steps, each a function of arrays and models (the order lives in `augment.erase`).
 
-1. `episode_masks`: pose chain (eq. 1-3) and first-pass object masks of one episode, every camera.
+1. `episode_masks`: pose chain (eq. 1-3) and first-pass object masks of one episode, every camera; with the
+   gripper's MJCF also the gripper rendered in every camera (what of it stands in front of the object, and its depth).
 2. `fit_occluders`: finger masks of wrist cameras (still pixels not explained by the object) and background
-   plates of static cameras, from frames of all episodes.
+   plates of static cameras, from frames of all episodes (without the MJCF these are also the occluder masks).
 3. `fit_background`: the background NeRF on all frames with object and gripper pixels left out.
 4. `erase_episode`: final masks and object-free frames of one episode.
 """
@@ -36,27 +37,38 @@ def held_mask(events, T: int) -> np.ndarray:
 
 
 def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, prompts: dict | None = None,
-                  sam=None) -> dict:
+                  sam=None, robot: dict | None = None) -> dict:
     """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "front": {cam: uint8 {0, 1}} (in front of the
     object: `front_of_object`, never-grasped objects only),
-    "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model)}."""
+    "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model),
+    "robot": {cam: uint8 {0, 255}}, "robot_depth": {cam: float16 metres} (with `robot`, {cam: GripperRenderer}:
+    the gripper's pixels in front of the object (`in_front`; all of them without the object's model) and their
+    z-depth; empty without)}."""
     where = f"episode {i}"
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
-    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}}
+    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "robot": {},
+           "robot_depth": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
         T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
+        occ = occ_depth = None
+        if robot is not None:
+            occ, _, occ_depth = robot[cam.name].render(ep.T_world_gripper, ep.gripper_opening, colour=False, whole=True)
+            occ = occ.astype(np.uint8) * 255
         if model is not None:
-            m, front, gain = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
-                                             device=cfg.device)
+            m, front, gain, occ = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
+                                                   occluders=occ, device=cfg.device, occluder_depth=occ_depth)
         else:
             gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
                               f"{where}, camera {cam.name!r}")
             front = np.zeros(m.shape, np.uint8)
         out["mask"][cam.name], out["front"][cam.name], out["gain"][cam.name] = m, front, gain
+        if occ is not None:
+            out["robot"][cam.name] = occ
+            out["robot_depth"][cam.name] = np.where(occ > 0, occ_depth, 0).astype(np.float16)
     return out
 
 
@@ -94,12 +106,18 @@ def fit_occluders(meta, samples: dict, cfg) -> dict:
             frames = np.concatenate(s["frames"])
             obj = np.concatenate(s["mask"]) > 0
             obj = np.stack([cv2.dilate(m.astype(np.uint8), _disk(3)) > 0 for m in obj]) if len(obj) else obj
+            if s.get("robot"):
+                obj |= np.concatenate(s["robot"]) > 0
             out[cam.name] = estimate_plate(frames, obj)
     return out
 
 
-def occluder_masks(cam, occ, frames: np.ndarray, opening: np.ndarray, mask_obj: np.ndarray, cfg) -> np.ndarray:
-    """uint8 [T, H, W] {0, 255}: fingers (wrist) or the moving robot (static) in front of the scene."""
+def occluder_masks(cam, occ, frames: np.ndarray, opening: np.ndarray, mask_obj: np.ndarray, cfg,
+                   robot: np.ndarray | None = None) -> np.ndarray:
+    """uint8 [T, H, W] {0, 255}: fingers (wrist) or the moving robot (static) in front of the scene; the gripper
+    rendered from its MJCF (`robot`, from `episode_masks`) when there is one."""
+    if robot is not None:
+        return robot
     if cam.mount == "wrist":
         return occ.masks_for(opening)
     plate, valid = occ
@@ -116,7 +134,8 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
             continue
         mask = np.concatenate(s["mask"])
         opening = np.concatenate(s["opening"])
-        occ = occluder_masks(cam, occluders[cam.name], frames, opening, mask, cfg)
+        robot = np.concatenate(s["robot"]) if s.get("robot") else None
+        occ = occluder_masks(cam, occluders[cam.name], frames, opening, mask, cfg, robot)
         bad = np.stack([cv2.dilate((m > 0).astype(np.uint8), _disk(3)) for m in mask]) | (occ > 0)
         bad |= np.concatenate(s["front"]) > 0  # things in front of the object come and go (a pear carried over it)
         d = unit_rays_cam(cam.intrinsics)
@@ -151,15 +170,17 @@ def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region
 
 def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
     """-> the cache entry of one episode: object_free, mask_object, mask_gripper (everything in front of the object:
-    fingers or robot, and the stage's `front` pixels), depth_gripper (the visible fingers' z-depth in metres, 0
-    where not known: always in front), exposure_gain per camera, pose chain."""
+    fingers or robot, and the stage's `front` pixels), depth_gripper (z-depth in metres of the visible fingers, or
+    of the whole gripper when rendered from its MJCF; 0 where not known: always in front), exposure_gain per camera,
+    pose chain."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
              "object_free": {}, "mask_object": {}, "mask_gripper": {}, "depth_gripper": {},
              "exposure_gain": stage["gain"]}
     for cam in meta.cameras:
         frames = ep.frames[cam.name]
-        occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg)
+        robot = stage.get("robot", {}).get(cam.name)
+        occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0
         occ = np.where(front, 255, occ).astype(np.uint8)
         mask = np.where(occ > 0, 0, stage["mask"][cam.name]).astype(np.uint8)
@@ -184,6 +205,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
             fingers, colour, depth = finger_layers(occluders[cam.name], ep.gripper_opening, cam.intrinsics,
                                                    cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
+        if robot is not None:
+            depth = stage["robot_depth"][cam.name].astype(np.float32)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask

@@ -132,6 +132,8 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     opts = cfg.render_options()
     if opts.align_grasp_height and not opts.original_height_m:  # erase measured the original from its model
         opts = dataclasses.replace(opts, original_height_m=cache.meta.get("original_height_m"))
+    if cache.meta.get("occluder_depth") == "exact":  # the gripper's own depth: no bias for estimated finger planes
+        opts = dataclasses.replace(opts, finger_depth_bias_m=0.0)
     records, t_start = [], time.perf_counter()
     task = progress.add_task(f"augment {name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
     workers = min(cfg.workers, max(1, len(todo)))

@@ -158,7 +158,7 @@ def _refit_fingers(refit: FingerRefit, cam, episode, T_wo, events, T_wc, bg, occ
     if not len(ts):
         return bg, occ, occ_depth
     r = refit.renderers[cam.name]
-    old, _, _ = r.render(episode.T_world_gripper[ts], w[ts], colour=False)
+    old, _, _ = r.render(episode.T_world_gripper[ts], w[ts], colour=False, depth=False)
     old = np.stack([cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0 for m in old])  # + antialiased rims
     new, rgb, depth = r.render(episode.T_world_gripper[ts], w_new[ts])
     left = old & ~new

@@ -47,6 +47,8 @@ class EraseBenchConfig:
     """Background NeRF steps (see `nerfaug erase --help`)."""
     static_plate: bool = False
     """Static cameras fill from their background plate (else from the background NeRF)."""
+    gripper_mjcf: bool = False
+    """Give erase the lab gripper's MJCF (`nerfaug sim gripper-mjcf`): occluder masks and depth rendered from it."""
     threads: int = 2
     """Torch threads."""
     seed: int = 0
@@ -192,6 +194,7 @@ def _summary(per_ep: list[dict]) -> dict:
 
 def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     from nerfaug.augment.erase import EraseCache, EraseConfig, run_erase
+    from nerfaug.bench import lab
     from nerfaug.bench.lab import capture_depth
     from nerfaug.data.episodes import DatasetReader
     from nerfaug.sim.tasks import get_task
@@ -205,7 +208,8 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     model, train_s = _ensure_model(cfg, reader.meta.object_name, root, capture_depth(task))
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
-                       seed=cfg.seed, static_plate=cfg.static_plate, never_grasped=get_task(task).swap_role == "static")
+                       seed=cfg.seed, static_plate=cfg.static_plate, never_grasped=get_task(task).swap_role == "static",
+                       gripper_mjcf=lab.gripper_mjcf(demos) if cfg.gripper_mjcf else None)
     res = run_erase(ecfg)
     cache = EraseCache(root / "cache")
     cache.check_matches(reader)
@@ -269,7 +273,7 @@ def run(cfg: EraseBenchConfig) -> dict:
     results = [run_task(cfg, t) for t in cfg.tasks]
     cmd = (f"nerfaug bench erase --out {cfg.out} --tasks {' '.join(cfg.tasks)} --episodes {cfg.episodes} "
            f"--cameras {' '.join(cfg.cameras)} --bg-iters {cfg.bg_iters}"
-           + (" --static-plate" if cfg.static_plate else ""))
+           + (" --static-plate" if cfg.static_plate else "") + (" --gripper-mjcf" if cfg.gripper_mjcf else ""))
     table = Table(title="erase vs lab ground truth")
     for col in ("task", "cam", "IoU", "worst", "leftover", "PSNR NeRF", "Telea", "NS", "input", "rest NeRF",
                 "rest Telea", "grip IoU"):

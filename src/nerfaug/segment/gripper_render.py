@@ -1,14 +1,16 @@
-"""The fingers drawn from the gripper's model (MJCF) at any opening, seen from the wrist camera.
+"""The gripper drawn from its model (MJCF) at any pose and opening, seen from a wrist or a static camera.
 
 The demos show the fingers at the opening the *original* object left them; a narrower novel object lets them
 close further (cook_with_pot: 6.0 cm on the soup can, 1.2 cm on the butter), a view the demos never hold.
 With the gripper's MJCF the fingers are rendered alone for any opening (colour, z-depth, mask), and augment
-draws them in place of the demo's (`augment.fingers`).
+draws them in place of the demo's (`augment.fingers`). Erase renders the whole gripper (every geom of the root
+body's subtree: palm, wrist, forearm, fingers) in every camera, as the exact mask and depth of what may stand in
+front of the object, where the demos alone give only an estimate (`segment.gripper`).
 
 Conventions the MJCF follows (the lab's gripper does: `nerfaug sim gripper-mjcf`): a body `root_body` with a free
 joint, whose frame is the gripper frame (`T_world_gripper`); the wrist camera on it under the dataset's camera
-name; slide joints `finger_joints` whose position is (max_opening - opening) / 2 each. The finger geoms are
-those of the bodies the slide joints move. The lights are the MJCF's; shadows are switched off (the fingers
+name (a static camera is added to the world at the dataset's pose and intrinsics); slide joints `finger_joints`
+whose position is (max_opening - opening) / 2 each. The finger geoms are those of the bodies the slide joints move. The lights are the MJCF's; shadows are switched off (the fingers
 alone cast none that the scene would show, and a CPU renders ~6x faster without them).
 """
 
@@ -33,24 +35,35 @@ class GripperMJCF:
 
 
 class GripperRenderer:
-    """`render(T_world_gripper [T, 4, 4], opening [T]) -> (mask bool, rgb uint8, depth float32)` per frame."""
+    """`render(T_world_gripper [T, 4, 4], opening [T]) -> (mask bool, rgb uint8, depth float32)` per frame.
 
-    def __init__(self, spec: GripperMJCF, camera: str, intr: Intrinsics, T_gripper_cam: np.ndarray) -> None:
+    mount 'wrist': `T_mount` is the dataset's T_gripper_cam, and the MJCF's camera of that name must match it;
+    'static': `T_mount` is T_world_cam, and a camera with the dataset's intrinsics is added there."""
+
+    def __init__(self, spec: GripperMJCF, camera: str, intr: Intrinsics, T_mount: np.ndarray,
+                 mount: str = "wrist") -> None:
         from nerfaug.sim.render import CameraRenderer, ensure_gl_backend
 
         ensure_gl_backend()
         import mujoco
 
-        self._mj, self.spec, self.camera = mujoco, spec, camera
+        if mount not in ("wrist", "static"):
+            raise ValueError(f"GripperRenderer: mount must be 'wrist' or 'static', got {mount!r}")
+        self._mj, self.spec = mujoco, spec
+        self.camera = camera if mount == "wrist" else f"nerfaug/{camera}"
         try:
-            m = mujoco.MjModel.from_xml_path(str(spec.path))
+            s = mujoco.MjSpec.from_file(str(spec.path))
+            if mount == "static":
+                _add_world_camera(s, self.camera, intr, T_mount)
+            m = s.compile()
         except Exception as e:  # mujoco raises ValueError for parse and compile errors alike
             raise ValueError(f"{spec.path}: not a loadable MJCF ({e})") from None
         self.model, self.data = m, mujoco.MjData(m)
-        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, self.camera)
         if cam < 0:
             raise ValueError(f"{spec.path}: no camera {camera!r} (the dataset's wrist camera) in the gripper MJCF")
-        _check_intrinsics(m, cam, intr, spec.path)
+        if mount == "wrist":
+            _check_intrinsics(m, cam, intr, spec.path)
         root = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, spec.root_body)
         free = [j for j in range(m.njnt) if m.jnt_bodyid[j] == root and m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
         if root < 0 or not free:
@@ -64,12 +77,14 @@ class GripperRenderer:
             self._slides.append((int(m.jnt_qposadr[j]), m.jnt_range[j].copy()))
             finger_bodies.add(int(m.jnt_bodyid[j]))
         parents = m.body_parentid
-        moved = lambda b: b in finger_bodies or (b > 0 and moved(int(parents[b])))  # noqa: E731
-        self._finger_geoms = np.array([g for g in range(m.ngeom) if moved(int(m.geom_bodyid[g]))])
-        self._pose(np.eye(4), spec.max_opening_m)
-        _check_mount(self.data, cam, T_gripper_cam, spec.path)
+        under = lambda b, tops: b in tops or (b > 0 and under(int(parents[b]), tops))  # noqa: E731
+        self._finger_geoms = np.array([g for g in range(m.ngeom) if under(int(m.geom_bodyid[g]), finger_bodies)])
+        self._robot_geoms = np.array([g for g in range(m.ngeom) if under(int(m.geom_bodyid[g]), {root})])
+        if mount == "wrist":
+            self._pose(np.eye(4), spec.max_opening_m)
+            _check_mount(self.data, cam, T_mount, spec.path)
         m.light_castshadow[:] = 0
-        self._cams = CameraRenderer(m, {camera: intr})
+        self._cams = CameraRenderer(m, {self.camera: intr})
 
     def _pose(self, T_world_gripper: np.ndarray, opening: float) -> None:
         d, a = self.data, self._free
@@ -79,22 +94,39 @@ class GripperRenderer:
             d.qpos[adr] = float(np.clip(0.5 * (self.spec.max_opening_m - opening), lo, hi))
         self._mj.mj_forward(self.model, d)
 
-    def render(self, T_world_gripper: np.ndarray, opening: np.ndarray, colour: bool = True):
-        """-> mask bool [T, H, W] (finger geoms), rgb uint8 [T, H, W, 3] (zeros when not colour), depth float32
-        [T, H, W] (camera z-depth in metres on the fingers, 0 elsewhere)."""
+    def render(self, T_world_gripper: np.ndarray, opening: np.ndarray, colour: bool = True, depth: bool = True,
+               whole: bool = False):
+        """-> mask bool [T, H, W] (the finger geoms; with `whole` every geom of the gripper), rgb uint8 [T, H, W, 3]
+        (zeros without `colour`), depth float32 [T, H, W] (camera z-depth in metres on the mask, 0 elsewhere and
+        without `depth`)."""
         T, cams = len(opening), self._cams
         H, W = cams.intrinsics[self.camera].height, cams.intrinsics[self.camera].width
-        mask, rgb, depth = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
+        mask, rgb, z = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
+        geoms = self._robot_geoms if whole else self._finger_geoms
         for t in range(T):
             self._pose(np.asarray(T_world_gripper[t], np.float64), float(opening[t]))
-            mask[t] = m = np.isin(cams.geom_ids(self.data, self.camera), self._finger_geoms)
+            mask[t] = m = np.isin(cams.geom_ids(self.data, self.camera), geoms)
+            if depth:
+                z[t] = np.where(m, cams.depth(self.data, self.camera), 0.0)
             if colour:
-                depth[t] = np.where(m, cams.depth(self.data, self.camera), 0.0)
                 rgb[t] = cams.rgb(self.data, self.camera)
-        return mask, rgb, depth
+        return mask, rgb, z
 
     def close(self) -> None:
         self._cams.close()
+
+
+def _add_world_camera(s, name: str, intr: Intrinsics, T_world_cam: np.ndarray) -> None:
+    """A camera fixed in the world at an OpenCV pose, imaging like `intr` (as `sim.scene.camera_intrinsics_attrs`)."""
+    if intr.has_distortion:
+        raise ValueError("the MuJoCo renderer draws undistorted pinhole images; the static camera has distortion")
+    c = s.worldbody.add_camera(name=name)
+    c.pos = np.asarray(T_world_cam[:3, 3], np.float64)
+    c.quat = R_to_quat_wxyz(np.asarray(T_world_cam[:3, :3], np.float64) @ np.diag([1.0, -1.0, -1.0]))
+    c.sensor_size = [intr.width, intr.height]
+    c.resolution = [intr.width, intr.height]
+    c.focal_pixel = [intr.fx, intr.fy]
+    c.principal_pixel = [intr.width / 2 - intr.cx, intr.height / 2 - intr.cy]
 
 
 def _check_intrinsics(m, cam: int, intr: Intrinsics, path) -> None:

@@ -140,17 +140,30 @@ def front_of_object(frames: np.ndarray, rgb: np.ndarray, alpha: np.ndarray, thre
     return out
 
 
+def in_front(occ: np.ndarray, occ_depth: np.ndarray, alpha: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """Which occluder pixels stand in front of the object -> bool [T, H, W]: all of them outside its rendered
+    silhouette (alpha < 0.5) or without a known depth (0), else those nearer the camera than the object's render
+    (a held object hides the pads behind it: they are not in front of it). Depths are camera z in metres."""
+    return (occ > 0) & ((occ_depth <= 0) | (alpha < 0.5) | ~(depth > 0) | (occ_depth < depth))
+
+
 def masks_from_model(
     model, intr: Intrinsics, frames: np.ndarray, T_obj_cam: np.ndarray, held: np.ndarray, radius_m: float,
     opts: MaskOptions, occluders: np.ndarray | None = None, device: str = "cpu",
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    occluder_depth: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """One camera of one episode -> (soft mask uint8 [T, H, W], front uint8 [T, H, W] {0, 1} (`front_of_object`,
-    zeros when opts.front_min_px is 0), exposure gain float32 [T] (`exposure_gain`)).
+    zeros when opts.front_min_px is 0), exposure gain float32 [T] (`exposure_gain`), the occluders kept in front
+    uint8 [T, H, W] {0, 255} (`in_front` with occluder_depth, else the occluders as given; None without them)).
 
     frames uint8 [T, H, W, 3]; T_obj_cam [T, 4, 4]; held bool [T] (object in the gripper); radius_m the object's
-    bounding radius; occluders uint8 [T, H, W] (> 0: in front of the object, never object).
+    bounding radius; occluders uint8 [T, H, W] (> 0: in front of the object, never object) with their z-depth
+    occluder_depth float [T, H, W] in metres (0: unknown, always in front).
     """
     rgb, alpha, depth = render_model(model, intr, T_obj_cam, opts.chunk_frames, device)
+    if occluders is not None and occluder_depth is not None:
+        occluders = in_front(occluders > 127, occluder_depth, alpha, depth).astype(np.uint8) * 255
+    given = occluders
     front = np.zeros(alpha.shape, np.uint8)
     if opts.front_min_px > 0:
         front = front_of_object(frames, rgb, alpha, opts.front_threshold, opts.front_min_px)
@@ -175,4 +188,4 @@ def masks_from_model(
         out[t] = feather(m)
         if occ is not None:
             out[t][occ > 0] = 0
-    return out, front, exposure_gain(frames, rgb, alpha)
+    return out, front, exposure_gain(frames, rgb, alpha), given

@@ -1,0 +1,62 @@
+"""Erase with the gripper's MJCF on a real lab episode (wrist + static camera): the occluder masks rendered from
+it against the lab's own gripper masks, their depth, and the refusal of an MJCF that does not fit."""
+
+import numpy as np
+import pytest
+
+from nerfaug.augment.erase import EraseCache, EraseConfig, run_erase
+from nerfaug.data.episodes import DatasetReader
+
+SIZE = 48
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    from nerfaug.bench import lab as L
+    from nerfaug.sim.groundtruth import GroundTruthConfig, groundtruth
+    from nerfaug.sim.tasks import get_task
+
+    root = tmp_path_factory.mktemp("erase_grip")
+    demos = L.record_demos("lift_up_high", "", 1, 0, root / "demos", cameras=("wrist", "static"), size=SIZE)
+    groundtruth(GroundTruthConfig(demos=demos, out=root / "gt", novel=(get_task("lift_up_high").novel[0],)))
+    obj = DatasetReader(demos).meta.object_name
+    cap = L.capture_object(obj, root / "cap", views=24, size=SIZE)
+    model = L.train_model(cap, root / "model", seconds=0.0, steps=60)
+    return root, demos, model, L.gripper_mjcf(demos)
+
+
+def _iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+def test_gripper_masks_from_the_mjcf_match_the_labs_in_every_camera(lab):
+    root, demos, model, xml = lab
+    res = run_erase(EraseConfig(dataset=demos, out=root / "cache", original=model, gripper_mjcf=xml, fill="telea"))
+    cache, gt = EraseCache(root / "cache"), DatasetReader(root / "gt" / "no_object")
+    assert cache.meta["occluder_depth"] == "exact" and cache.meta["key_inputs"]["gripper_mjcf_hash"]
+    entry, g = cache.load(0), gt.load(0)
+    for cam in ("wrist", "static"):
+        mine, want = entry["mask_gripper"][cam] > 127, g.extras[f"mask_gripper_{cam}"] > 127
+        assert want.sum() > 100, cam
+        # the lab's masks are of the gripper's visible pixels; ours its pixels nearer than the original's render
+        assert _iou(mine, want) > 0.9, (cam, _iou(mine, want))
+        d = entry["depth_gripper"][cam].astype(np.float32)
+        assert (d[mine] > 0.02).all() and (d[~mine] == 0).all()
+    static_d = entry["depth_gripper"]["static"].astype(np.float32)
+    assert 0.5 < np.median(static_d[static_d > 0]) < 2.5  # the static camera stands ~1.3 m from the table
+    assert res["episodes"] == 1
+
+
+def test_erase_refuses_an_mjcf_for_other_intrinsics_and_writes_nothing(lab, tmp_path):
+    from nerfaug.sim.scene import build_scene_xml
+    from nerfaug.geometry.camera import intrinsics_from_fovy
+
+    root, demos, model, _ = lab
+    bad = tmp_path / "gripper.xml"
+    bad.write_text(build_scene_xml([], {"wrist": intrinsics_from_fovy(SIZE, SIZE, 40.0)}, with_lab=False))
+    out = tmp_path / "cache"
+    with pytest.raises(ValueError, match="focal lengths"):
+        run_erase(EraseConfig(dataset=demos, out=out, original=model, gripper_mjcf=bad, fill="telea"))
+    assert not out.exists()
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        EraseConfig(dataset=demos, out=out, original=model, gripper_mjcf=tmp_path / "none.xml")
