@@ -42,6 +42,16 @@ def test_gripper_masks_from_the_mjcf_match_the_labs_in_every_camera(lab):
         assert _iou(mine, want) > 0.9, (cam, _iou(mine, want))
         d = entry["depth_gripper"][cam].astype(np.float32)
         assert (d[mine] > 0.02).all() and (d[~mine] == 0).all()
+    # where the object hid the gripper the object-free frame shows its rendered colour, as the empty scene does
+    from nerfaug.augment.erase import gripper_renderers
+
+    ep = DatasetReader(demos).load(0)
+    whole, _, _ = gripper_renderers(xml, gt.meta)["wrist"].render(ep.T_world_gripper, ep.gripper_opening,
+                                                                  colour=False, depth=False, whole=True)
+    hidden = whole & (g.extras["mask_obj_wrist"] > 127) & (g.extras["mask_gripper_wrist"] <= 127)
+    assert hidden.sum() > 20
+    err = np.abs(entry["object_free"]["wrist"].astype(float) - g.frames["wrist"].astype(float)).mean(-1)
+    assert err[hidden].mean() < 30, err[hidden].mean()
     static_d = entry["depth_gripper"]["static"].astype(np.float32)
     assert 0.5 < np.median(static_d[static_d > 0]) < 2.5  # the static camera stands ~1.3 m from the table
     assert res["episodes"] == 1

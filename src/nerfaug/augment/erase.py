@@ -167,6 +167,7 @@ def _save_stage(path: Path, st: dict) -> None:
         arrays[f"mask/{cam}"], arrays[f"front/{cam}"], arrays[f"gain/{cam}"] = m, st["front"][cam], st["gain"][cam]
     for cam, m in st.get("robot", {}).items():
         arrays[f"robot/{cam}"], arrays[f"robot_depth/{cam}"] = m, st["robot_depth"][cam]
+        arrays[f"robot_behind/{cam}"] = st["robot_behind"][cam]
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, **arrays)
@@ -178,8 +179,8 @@ def _unpack_stage(d: dict, meta) -> dict:
             "mask": {c.name: d[f"mask/{c.name}"] for c in meta.cameras},
             "front": {c.name: d[f"front/{c.name}"] for c in meta.cameras},
             "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras},
-            "robot": {c.name: d[f"robot/{c.name}"] for c in meta.cameras if f"robot/{c.name}" in d},
-            "robot_depth": {c.name: d[f"robot_depth/{c.name}"] for c in meta.cameras if f"robot_depth/{c.name}" in d}}
+            **{g: {c.name: d[f"{g}/{c.name}"] for c in meta.cameras if f"{g}/{c.name}" in d}
+               for g in ("robot", "robot_depth", "robot_behind")}}
 
 
 def _load_episode(reader: DatasetReader, i: int):

@@ -110,7 +110,8 @@ class EraseConfig:
     """Wrist cameras: model the fingers as sliding along the gripper's closing axis y (`segment.fingers`): where the
     original object hid them, draw them back (their view at a wider opening, moved) instead of the background
     NeRF's table, as behind a narrower novel object they show; and store the visible fingers' depth, so a wider
-    novel object is drawn over them. Off: neither (for a gripper frame other than TCP origin, y closing)."""
+    novel object is drawn over them. Off: neither (for a gripper frame other than TCP origin, y closing).
+    With --gripper-mjcf, in every camera the gripper's pixels the object hid get its rendered colour instead."""
     finger_plane_offset_m: float = 0.0
     """Depth of the fingers for --restore-fingers: their pixels are taken to lie on the planes y = +-(opening / 2
     + this), the pads' inner faces at 0 (the gripper frame's origin must be the tool centre point)."""

@@ -41,22 +41,23 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
     """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "front": {cam: uint8 {0, 1}} (in front of the
     object: `front_of_object`, never-grasped objects only),
     "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model),
-    "robot": {cam: uint8 {0, 255}}, "robot_depth": {cam: float16 metres} (with `robot`, {cam: GripperRenderer}:
-    the gripper's pixels in front of the object (`in_front`; all of them without the object's model) and their
-    z-depth; empty without)}."""
+    "robot": {cam: uint8 {0, 255}}, "robot_depth": {cam: float16 metres}, "robot_behind": {cam: uint8 [T, H, W, 3]}
+    (with `robot`, {cam: GripperRenderer}: the gripper's pixels in front of the object (`in_front`; all of them
+    without the object's model), their z-depth, and its rendered colour where the object hid it (0 elsewhere:
+    what the object-free frame shows there); empty without)}."""
     where = f"episode {i}"
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
     out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "robot": {},
-           "robot_depth": {}}
+           "robot_depth": {}, "robot_behind": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
         T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
         occ = occ_depth = None
         if robot is not None:
-            occ, _, occ_depth = robot[cam.name].render(ep.T_world_gripper, ep.gripper_opening, colour=False, whole=True)
-            occ = occ.astype(np.uint8) * 255
+            whole, rgb, occ_depth = robot[cam.name].render(ep.T_world_gripper, ep.gripper_opening, whole=True)
+            occ = whole.astype(np.uint8) * 255
         if model is not None:
             m, front, gain, occ = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
                                                    occluders=occ, device=cfg.device, occluder_depth=occ_depth)
@@ -69,6 +70,7 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
         if occ is not None:
             out["robot"][cam.name] = occ
             out["robot_depth"][cam.name] = np.where(occ > 0, occ_depth, 0).astype(np.float16)
+            out["robot_behind"][cam.name] = np.where((whole & (occ == 0))[..., None], rgb, 0).astype(np.uint8)
     return out
 
 
@@ -201,12 +203,15 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         else:
             fill = np.stack([fill_opencv(f, m, cfg.fill) for f, m in zip(frames, (w > 0).astype(np.uint8))])
         depth = np.zeros(frames.shape[:3], np.float32)
-        if cam.mount == "wrist" and cfg.restore_fingers:
+        if robot is not None:  # the gripper's model says where it is, how far, and what the object hid of it
+            depth = stage["robot_depth"][cam.name].astype(np.float32)
+            hidden = stage.get("robot_behind", {}).get(cam.name)
+            if cfg.restore_fingers and hidden is not None:  # lit: never (0, 0, 0) where the gripper is
+                fill = np.where(hidden.any(-1, keepdims=True), hidden, fill)
+        elif cam.mount == "wrist" and cfg.restore_fingers:
             fingers, colour, depth = finger_layers(occluders[cam.name], ep.gripper_opening, cam.intrinsics,
                                                    cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
-        if robot is not None:
-            depth = stage["robot_depth"][cam.name].astype(np.float32)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask

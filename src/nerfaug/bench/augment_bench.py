@@ -72,6 +72,8 @@ class AugmentBenchConfig:
     """First recording seed."""
     fast_erase: bool = False
     """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
+    erase_gripper_mjcf: bool = False
+    """Erase with the lab gripper's MJCF (`erase --gripper-mjcf`): the occluder masks and depth rendered from it."""
     redraw_fingers: bool = False
     """Augment with the lab gripper's MJCF (`augment --gripper-mjcf`): the wrist view's fingers closed on the novel
     object (off, as in augment and bench policy by default). The ground truth has them closed on it either way
@@ -137,8 +139,9 @@ def _erase(cfg, clock, d: Path, original: Path, static: bool, task_name: str) ->
 
     kw = dict(bg_iters=150, bg_frame_stride=4) if cfg.fast_erase else {}
     t0 = time.perf_counter()
+    grip = lab.gripper_mjcf(d / "demos") if cfg.erase_gripper_mjcf else None
     r = run_erase(EraseConfig(dataset=d / "demos", out=d / "erase", original=original, never_grasped=static,
-                              device=cfg.device, **kw))
+                              device=cfg.device, gripper_mjcf=grip, **kw))
     t = {k: float(r[k]) for k in ("masks_s", "occluders_s", "background_s", "fill_s")}
     t.update(seconds=round(sum(t.values()), 2), wall_this_run_s=round(time.perf_counter() - t0, 2),
              resumed=bool(r["resumed"]), frames_erased_now=int(r["frames_erased_now"]), key=r["key"])
@@ -356,6 +359,7 @@ def _command(cfg) -> str:
     parts = [f"nerfaug bench augment --out {cfg.out} --tasks {' '.join(cfg.tasks)} --episodes {cfg.episodes}",
              f"{budget} --views {cfg.views} --cameras {' '.join(cfg.cameras)}"]
     parts += [f"--objects {' '.join(cfg.objects)}"] * bool(cfg.objects) + ["--pose-noise"] * cfg.pose_noise
+    parts += ["--erase-gripper-mjcf"] * cfg.erase_gripper_mjcf + ["--redraw-fingers"] * cfg.redraw_fingers
     parts += ["--fast-erase"] * (cfg.fast_erase and not cfg.quick) + ["--quick"] * cfg.quick + [f"--device {cfg.device}"] * (cfg.device != "cpu")
     return " ".join(parts)
 

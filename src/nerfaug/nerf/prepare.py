@@ -95,10 +95,12 @@ class TrainRays:
     box: torch.Tensor  # [Q] long: indices of the rays that cross the padded field box (the others: background)
 
 
-def masks_from_depth(capture, min_height_m: float = 0.002, grow_px: int = 1) -> np.ndarray:
+def masks_from_depth(capture, min_height_m: float = 0.002, grow_px: int = 0) -> np.ndarray:
     """Object masks of an RGB-D capture: pixels whose depth point lies inside the ROI box and more than
     `min_height_m` above the support plane (depth 0 = unknown = not the object). uint8 [N, H, W], 255 = object,
-    grown by `grow_px` so that the visual hull never cuts the object's base band (points under the height)."""
+    grown by `grow_px`. Not grown by default: training already leaves a 1-px band at the boundary out of the alpha
+    loss and dilates the masks by 2 px for the visual hull (which so never cuts the base band under the height);
+    grown by 1 px, the white plate's NeRF came out fat (static-camera silhouette IoU 0.893 vs 0.918 ungrown)."""
     roi = capture.roi
     if roi is None or capture.depths is None:
         raise CaptureError("capture: masks from depth need the capture's 'depths' and its ROI (roi.json)")
