@@ -52,20 +52,25 @@ def test_capture_config_errors():
         CaptureConfig(out=Path("x"), object="nope")
 
 
-def test_gripper_mjcf_needs_a_wrist_camera(tmp_path):
+def test_gripper_mjcf_of_a_static_only_dataset_renders_its_static_camera(tmp_path):
     import numpy as np
-    import pytest
 
     from nerfaug.data.episodes import CameraSpec, DatasetMeta, DatasetWriter, Episode
     from nerfaug.geometry.camera import intrinsics_from_fovy
+    from nerfaug.segment.gripper_render import GripperMJCF, GripperRenderer
     from nerfaug.sim.commands import write_gripper_mjcf
+    from nerfaug.sim.gripper import home_pose
+    from nerfaug.sim.scene import T_WORLD_STATIC_CAM
 
+    intr = intrinsics_from_fovy(16, 16, 60.0)
     meta = DatasetMeta(task="lift_up_high", object_name="orange_juice", fps=10.0, support_z=0.0,
-                       cameras=[CameraSpec("static", intrinsics_from_fovy(16, 16, 60.0), "static", T_world_cam=np.eye(4))])
+                       cameras=[CameraSpec("static", intr, "static", T_world_cam=T_WORLD_STATIC_CAM)])
     DatasetWriter(tmp_path / "demos", meta).add(Episode(frames={"static": np.zeros((2, 16, 16, 3), np.uint8)},
                                                         T_world_gripper=np.tile(np.eye(4), (2, 1, 1)),
                                                         gripper_opening=np.zeros(2, np.float32),
                                                         actions=np.zeros((2, 7), np.float32)))
-    with pytest.raises(ValueError, match="no wrist camera"):
-        write_gripper_mjcf(tmp_path / "demos", tmp_path / "gripper.xml")
-    assert not (tmp_path / "gripper.xml").exists()
+    xml = write_gripper_mjcf(tmp_path / "demos", tmp_path / "gripper.xml")
+    r = GripperRenderer(GripperMJCF(xml), "static", intr, T_WORLD_STATIC_CAM, mount="static")
+    mask, _, _ = r.render(home_pose(0.0)[None], np.array([0.085]), colour=False, depth=False, whole=True)
+    assert mask.any()
+    r.close()

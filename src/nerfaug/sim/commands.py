@@ -81,7 +81,8 @@ def run_list(cfg: Annotated[ListConfig, tyro.conf.OmitArgPrefixes]) -> dict:
 
 @dataclasses.dataclass
 class GripperMJCFConfig:
-    """Write the lab gripper's MJCF (fingers, wrist camera, lab lights; no scene) for `nerfaug augment --gripper-mjcf`."""
+    """Write the lab gripper's MJCF (fingers, wrist camera, lab lights; no scene) for `nerfaug augment --gripper-mjcf`
+    and `nerfaug erase --gripper-mjcf`."""
 
     dataset: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="DEMOS")]
     """A lab dataset: its wrist camera's intrinsics go into the MJCF."""
@@ -90,15 +91,14 @@ class GripperMJCFConfig:
 
 
 def write_gripper_mjcf(dataset: Path, out: Path) -> Path:
-    """The lab's gripper alone (fingers, wrist camera with the dataset's intrinsics, the lab's lights) -> out."""
+    """The lab's gripper alone (fingers, wrist camera with the dataset's intrinsics, the lab's lights) -> out.
+    A dataset without a wrist camera gets the lab's own wrist camera (erase renders its static cameras' views)."""
     from nerfaug.data.atomic import atomic_write
     from nerfaug.data.episodes import DatasetReader
     from nerfaug.sim.scene import build_scene_xml
 
     wrist = [c for c in DatasetReader(dataset).meta.cameras if c.mount == "wrist"]
-    if not wrist:
-        raise ValueError(f"{dataset}: no wrist camera in meta.json; the gripper MJCF is for redrawing a wrist view's fingers")
-    xml = build_scene_xml([], {"wrist": wrist[0].intrinsics}, with_lab=False)
+    xml = build_scene_xml([], {"wrist": wrist[0].intrinsics} if wrist else {}, with_lab=False)
     atomic_write(out, lambda tmp: Path(tmp).write_text(xml))
     return Path(out)
 
