@@ -70,3 +70,19 @@ def test_erase_refuses_an_mjcf_for_other_intrinsics_and_writes_nothing(lab, tmp_
     assert not out.exists()
     with pytest.raises(FileNotFoundError, match="does not exist"):
         EraseConfig(dataset=demos, out=out, original=model, gripper_mjcf=tmp_path / "none.xml")
+
+
+def test_augment_on_an_mjcf_cache_takes_its_depth_as_exact(lab):
+    from nerfaug.augment.config import AugmentConfig
+    from nerfaug.augment.pipeline import run_augment
+
+    root, demos, model, xml = lab
+    cache = root / "cache_aug"
+    run_erase(EraseConfig(dataset=demos, out=cache, original=model, gripper_mjcf=xml, fill="telea"))
+    res = run_augment(AugmentConfig(dataset=demos, objects=[model], erase_cache=cache, out=root / "aug",
+                                    shadow=False))[0]
+    out = DatasetReader(res["out"])
+    assert out.meta.extra["provenance"]["options"]["finger_depth_bias_m"] == 0.0
+    assert AugmentConfig.finger_depth_bias_m > 0  # the default, for finger planes estimated from the demos
+    ep = out.load(0)
+    assert all(ep.extras[f"mask_novel_{c}"].any() for c in ("wrist", "static"))

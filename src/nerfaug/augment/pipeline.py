@@ -99,6 +99,15 @@ def augment_one(i: int, out_root: str, meta, opts: RenderOptions, cfg: AugmentCo
     return {"index": i, "frames": int(len(ep.actions)), "seconds": time.perf_counter() - t0}
 
 
+def _render_options(cfg: AugmentConfig, cache) -> RenderOptions:
+    opts = cfg.render_options()
+    if opts.align_grasp_height and not opts.original_height_m:  # erase measured the original from its model
+        opts = dataclasses.replace(opts, original_height_m=cache.meta.get("original_height_m"))
+    if cache.meta.get("occluder_depth") == "exact":  # the gripper's own depth: no bias for estimated finger planes
+        opts = dataclasses.replace(opts, finger_depth_bias_m=0.0)
+    return opts
+
+
 def _out_meta(reader: DatasetReader, cfg: AugmentConfig, model, model_path: str, cache) -> object:
     prov = {
         "stage": "augment",
@@ -109,7 +118,7 @@ def _out_meta(reader: DatasetReader, cfg: AugmentConfig, model, model_path: str,
         "object_model_hash": model_info.content_hash(model_path),
         "erase_cache_key": cache.key,
         "noise_seed": cfg.noise_seed,
-        "options": dataclasses.asdict(cfg.render_options()),
+        "options": dataclasses.asdict(_render_options(cfg, cache)),
         "gripper_mjcf": None if cfg.gripper_mjcf is None else {
             "path": str(Path(cfg.gripper_mjcf).resolve()), "sha256": model_info.file_hash(cfg.gripper_mjcf)},
     }
@@ -129,11 +138,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     out_root = Path(cfg.out) / name
     writer = DatasetWriter(out_root, meta)  # validates/creates meta; resumes when it matches
     todo = [i for i in reader.indices if i not in set(writer.indices)]
-    opts = cfg.render_options()
-    if opts.align_grasp_height and not opts.original_height_m:  # erase measured the original from its model
-        opts = dataclasses.replace(opts, original_height_m=cache.meta.get("original_height_m"))
-    if cache.meta.get("occluder_depth") == "exact":  # the gripper's own depth: no bias for estimated finger planes
-        opts = dataclasses.replace(opts, finger_depth_bias_m=0.0)
+    opts = _render_options(cfg, cache)
     records, t_start = [], time.perf_counter()
     task = progress.add_task(f"augment {name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
     workers = min(cfg.workers, max(1, len(todo)))
