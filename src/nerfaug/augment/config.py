@@ -52,7 +52,7 @@ class AugmentConfig:
     +0.02 novel-object IoU on four objects, none lower). 0 = the planes as they are."""
     gripper_mjcf: Path | None = None
     """The gripper's MJCF (`nerfaug sim gripper-mjcf DEMOS -o gripper.xml` writes the lab's; conventions in
-    segment/gripper_render.py). Given, the wrist cameras' fingers are redrawn closed on the novel object: at its
+    segment/gripper_render.py). Given, the fingers are redrawn in every camera, closed on the novel object: at its
     width across the pads while held, where the demo shows them at the original's (a 2 cm butter held between
     fingers open at a 6 cm can otherwise). Not given: the demo's fingers stay."""
     pad_half_xz_m: tuple[float, float] = (0.011, 0.019)

@@ -38,15 +38,13 @@ def _open_state(cfg: AugmentConfig, model_path: str) -> dict:
 
 
 def _finger_refit(cfg: AugmentConfig, meta, cache, model) -> FingerRefit | None:
-    """Renderers of the fingers for every wrist camera, when a gripper MJCF is given."""
+    """Renderers of the fingers for every camera (wrist and static), when a gripper MJCF is given."""
     if cfg.gripper_mjcf is None:
         return None
+    from nerfaug.augment.erase import gripper_renderers
     from nerfaug.augment.fingers import solid_points
-    from nerfaug.segment.gripper_render import GripperMJCF, GripperRenderer
 
-    spec = GripperMJCF(cfg.gripper_mjcf)
-    renderers = {c.name: GripperRenderer(spec, c.name, c.intrinsics, c.T_gripper_cam)
-                 for c in meta.cameras if c.mount == "wrist"}
+    renderers = gripper_renderers(cfg.gripper_mjcf, meta)
     background = None
     if (cache.root / "background").is_dir():
         from nerfaug.inpaint.background import BackgroundModel

@@ -66,7 +66,7 @@ def episode_seed(noise_seed: int, episode_index: int, object_name: str) -> int:
 @dataclasses.dataclass
 class FingerRefit:
     """What redrawing the fingers at the novel object's width needs (`augment.fingers`), opened once per worker:
-    a `segment.gripper_render.GripperRenderer` per wrist camera, the erase cache's background model (None: the
+    a `segment.gripper_render.GripperRenderer` per camera, the erase cache's background model (None: the
     pixels the fingers leave are inpainted), the novel object's solid points and the original's (None: unknown)."""
 
     renderers: dict
