@@ -15,7 +15,8 @@ from nerfaug.segment.object_masks import MaskOptions
 
 # Fields that do not change what is computed: left out of the cache key.
 # Input files enter the key by their content hash, not their path.
-NOT_IN_KEY = ("dataset", "out", "device", "threads", "rebuild", "original", "prompts", "sam_checkpoint", "gripper_mjcf")
+NOT_IN_KEY = ("dataset", "out", "device", "threads", "rebuild", "original", "prompts", "sam_checkpoint",
+              "gripper_mjcf")
 # The fields each cached stage depends on (besides the inputs and the stages before it): changing a later
 # stage's field keeps the earlier stages' files.
 STAGE_FIELDS = {

@@ -195,7 +195,6 @@ def _summary(per_ep: list[dict]) -> dict:
 def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     from nerfaug.augment.erase import EraseCache, EraseConfig, run_erase
     from nerfaug.bench import lab
-    from nerfaug.bench.lab import capture_depth
     from nerfaug.data.episodes import DatasetReader
     from nerfaug.sim.tasks import get_task
 
@@ -205,10 +204,11 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     demos = _ensure_demos(cfg, task, root)
     gt_root = _ensure_gt(demos, root, task)
     reader = DatasetReader(demos)
-    model, train_s = _ensure_model(cfg, reader.meta.object_name, root, capture_depth(task))
+    model, train_s = _ensure_model(cfg, reader.meta.object_name, root, lab.capture_depth(task))
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
-                       seed=cfg.seed, static_plate=cfg.static_plate, never_grasped=get_task(task).swap_role == "static",
+                       seed=cfg.seed, static_plate=cfg.static_plate,
+                       never_grasped=get_task(task).swap_role == "static",
                        gripper_mjcf=lab.gripper_mjcf(demos) if cfg.gripper_mjcf else None)
     res = run_erase(ecfg)
     cache = EraseCache(root / "cache")

@@ -10,8 +10,9 @@ front of the object, where the demos alone give only an estimate (`segment.gripp
 Conventions the MJCF follows (the lab's gripper does: `nerfaug sim gripper-mjcf`): a body `root_body` with a free
 joint, whose frame is the gripper frame (`T_world_gripper`); the wrist camera on it under the dataset's camera
 name (a static camera is added to the world at the dataset's pose and intrinsics); slide joints `finger_joints`
-whose position is (max_opening - opening) / 2 each. The finger geoms are those of the bodies the slide joints move. The lights are the MJCF's; shadows are switched off (the fingers
-alone cast none that the scene would show, and a CPU renders ~6x faster without them).
+whose position is (max_opening - opening) / 2 each. The finger geoms are those of the bodies the slide joints
+move. The lights are the MJCF's; shadows are switched off (the fingers alone cast none that the scene would show,
+and a CPU renders ~6x faster without them).
 """
 
 from __future__ import annotations
