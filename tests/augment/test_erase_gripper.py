@@ -86,3 +86,38 @@ def test_augment_on_an_mjcf_cache_takes_its_depth_as_exact(lab):
     assert AugmentConfig.finger_depth_bias_m > 0  # the default, for finger planes estimated from the demos
     ep = out.load(0)
     assert all(ep.extras[f"mask_novel_{c}"].any() for c in ("wrist", "static"))
+
+
+def test_the_fingers_are_redrawn_in_the_static_camera_too(lab):
+    """With the MJCF, augment closes the fingers on a novel object of another width in every camera: the static
+    view's frames change only where the two openings differ, and there show the renderer's fingers."""
+    from nerfaug.augment import fingers as Fg
+    from nerfaug.augment.config import AugmentConfig
+    from nerfaug.augment.erase import gripper_renderers
+    from nerfaug.augment.pipeline import run_augment
+    from nerfaug.bench import lab as L
+    from nerfaug.nerf.model import ObjectModel
+
+    root, demos, original, xml = lab
+    cache = root / "cache_static"
+    run_erase(EraseConfig(dataset=demos, out=cache, original=original, gripper_mjcf=xml, fill="telea"))
+    novel = L.train_model(L.capture_object("popcorn", root / "cap_novel", views=24, size=SIZE), root / "novel",
+                          seconds=0.0, steps=40)
+    pads = (0.05, 0.07)  # a 40-step NeRF is a sliver: a large pad region measures it (see test_pipeline)
+    kw = dict(dataset=demos, objects=[novel], erase_cache=cache, shadow=False, pad_half_xz_m=pads)
+    plain = DatasetReader(run_augment(AugmentConfig(out=root / "plain", **kw))[0]["out"])
+    fit = DatasetReader(run_augment(AugmentConfig(out=root / "fit", gripper_mjcf=xml, **kw))[0]["out"])
+    m, orig = ObjectModel.load(novel), ObjectModel.load(original)
+    pts, pts_o = Fg.solid_points(m), Fg.solid_points(orig)
+    ep, entry, a, b = DatasetReader(demos).load(0), EraseCache(cache).load(0), plain.load(0), fit.load(0)
+    w_new = Fg.novel_opening(ep.gripper_opening, entry["grasp_events"], ep.T_world_gripper, entry["T_world_obj"],
+                             lambda T_go: Fg.grasp_width_m(pts, T_go, *pads, float(m.occ.cell)),
+                             lambda T_go: Fg.grasp_width_m(pts_o, T_go, *pads, float(orig.occ.cell)))
+    same = np.abs(w_new - ep.gripper_opening) <= 5e-4
+    ts = np.nonzero(~same)[0]
+    assert len(ts) > 3
+    np.testing.assert_array_equal(b.frames["static"][same], a.frames["static"][same])
+    mask, rgb, _ = gripper_renderers(xml, fit.meta)["static"].render(ep.T_world_gripper[ts], w_new[ts])
+    shown = mask & (b.extras["mask_novel_static"][ts] == 0)
+    assert shown.sum() > 20
+    np.testing.assert_array_equal(b.frames["static"][ts][shown], rgb[shown])
