@@ -43,10 +43,10 @@ def test_gripper_masks_from_the_mjcf_match_the_labs_in_every_camera(lab):
         d = entry["depth_gripper"][cam].astype(np.float32)
         assert (d[mine] > 0.02).all() and (d[~mine] == 0).all()
     # where the object hid the gripper the object-free frame shows its rendered colour, as the empty scene does
-    from nerfaug.augment.erase import gripper_renderers
+    from nerfaug.segment.gripper_render import gripper_renderers
 
     ep = DatasetReader(demos).load(0)
-    whole, _, _ = gripper_renderers(xml, gt.meta)["wrist"].render(ep.T_world_gripper, ep.gripper_opening,
+    whole, _, _ = gripper_renderers(xml, gt.meta.cameras)["wrist"].render(ep.T_world_gripper, ep.gripper_opening,
                                                                   colour=False, depth=False, whole=True)
     hidden = whole & (g.extras["mask_obj_wrist"] > 127) & (g.extras["mask_gripper_wrist"] <= 127)
     assert hidden.sum() > 20
@@ -93,7 +93,7 @@ def test_the_fingers_are_redrawn_in_the_static_camera_too(lab):
     view's frames change only where the two openings differ, and there show the renderer's fingers."""
     from nerfaug.augment import fingers as Fg
     from nerfaug.augment.config import AugmentConfig
-    from nerfaug.augment.erase import gripper_renderers
+    from nerfaug.segment.gripper_render import gripper_renderers
     from nerfaug.augment.pipeline import run_augment
     from nerfaug.bench import lab as L
     from nerfaug.nerf.model import ObjectModel
@@ -117,7 +117,7 @@ def test_the_fingers_are_redrawn_in_the_static_camera_too(lab):
     ts = np.nonzero(~same)[0]
     assert len(ts) > 3
     np.testing.assert_array_equal(b.frames["static"][same], a.frames["static"][same])
-    mask, rgb, _ = gripper_renderers(xml, fit.meta)["static"].render(ep.T_world_gripper[ts], w_new[ts])
+    mask, rgb, _ = gripper_renderers(xml, fit.meta.cameras)["static"].render(ep.T_world_gripper[ts], w_new[ts])
     shown = mask & (b.extras["mask_novel_static"][ts] == 0)
     assert shown.sum() > 20
     np.testing.assert_array_equal(b.frames["static"][ts][shown], rgb[shown])

@@ -74,19 +74,12 @@ def _check_inputs(reader: DatasetReader, cfg: EraseConfig):
             hashes["sam_hash"] = model_info.file_hash(cfg.sam_checkpoint)
     robot = None
     if cfg.gripper_mjcf is not None:
-        robot = gripper_renderers(cfg.gripper_mjcf, meta)
+        from nerfaug.segment.gripper_render import gripper_renderers
+
+        robot = gripper_renderers(cfg.gripper_mjcf, meta.cameras)
         hashes["gripper_mjcf_hash"] = model_info.file_hash(cfg.gripper_mjcf)
     return model, prompts, sam, robot, hashes
 
-
-def gripper_renderers(path: Path, meta) -> dict:
-    """{camera: GripperRenderer} of the gripper MJCF for every camera of the dataset (refused when it does not fit)."""
-    from nerfaug.segment.gripper_render import GripperMJCF, GripperRenderer
-
-    spec = GripperMJCF(Path(path))
-    return {c.name: GripperRenderer(spec, c.name, c.intrinsics,
-                                    c.T_gripper_cam if c.mount == "wrist" else c.T_world_cam, c.mount)
-            for c in meta.cameras}
 
 
 def load_prompts_per_camera(path: Path, meta) -> dict:

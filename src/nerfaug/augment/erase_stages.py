@@ -56,7 +56,8 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
         T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
         occ = occ_depth = None
         if robot is not None:
-            whole, rgb, occ_depth = robot[cam.name].render(ep.T_world_gripper, ep.gripper_opening, whole=True)
+            whole, rgb, occ_depth = robot[cam.name].render(ep.T_world_gripper, ep.gripper_opening,
+                                                           colour=cfg.restore_fingers, whole=True)
             occ = whole.astype(np.uint8) * 255
         if model is not None:
             m, front, gain, occ = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),

@@ -41,10 +41,10 @@ def _finger_refit(cfg: AugmentConfig, meta, cache, model) -> FingerRefit | None:
     """Renderers of the fingers for every camera (wrist and static), when a gripper MJCF is given."""
     if cfg.gripper_mjcf is None:
         return None
-    from nerfaug.augment.erase import gripper_renderers
     from nerfaug.augment.fingers import solid_points
+    from nerfaug.segment.gripper_render import gripper_renderers
 
-    renderers = gripper_renderers(cfg.gripper_mjcf, meta)
+    renderers = gripper_renderers(cfg.gripper_mjcf, meta.cameras)
     background = None
     if (cache.root / "background").is_dir():
         from nerfaug.inpaint.background import BackgroundModel

@@ -75,7 +75,7 @@ class AugmentBenchConfig:
     erase_gripper_mjcf: bool = False
     """Erase with the lab gripper's MJCF (`erase --gripper-mjcf`): the occluder masks and depth rendered from it."""
     redraw_fingers: bool = False
-    """Augment with the lab gripper's MJCF (`augment --gripper-mjcf`): the wrist view's fingers closed on the novel
+    """Augment with the lab gripper's MJCF (`augment --gripper-mjcf`): the fingers closed on the novel
     object (off, as in augment and bench policy by default). The ground truth has them closed on it either way
     (`sim groundtruth --close-fingers`)."""
     quick: bool = False

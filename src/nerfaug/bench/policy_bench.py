@@ -90,7 +90,7 @@ class PolicyBenchConfig:
     fast_erase: bool = False
     """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
     redraw_fingers: bool = False
-    """NeRF-Aug's augment draws the wrist camera's fingers closed on the novel object (`augment --gripper-mjcf`
+    """NeRF-Aug's augment draws the fingers closed on the novel object (`augment --gripper-mjcf`
     with the lab's gripper); off: the demo's fingers, at the original object's width. Off by default: on the demo
     task it cost NeRF-Aug policies success (docs/benchmarks/augment_fingers_bench.md)."""
     augment_bench_json: Path | None = None

@@ -117,6 +117,15 @@ class GripperRenderer:
         self._cams.close()
 
 
+def gripper_renderers(path: Path, cameras) -> dict:
+    """{camera name: GripperRenderer} of the gripper MJCF for every dataset camera (`data.schema.CameraSpec`);
+    refused (ValueError) when the MJCF does not fit one of them."""
+    spec = GripperMJCF(Path(path))
+    return {c.name: GripperRenderer(spec, c.name, c.intrinsics,
+                                    c.T_gripper_cam if c.mount == "wrist" else c.T_world_cam, c.mount)
+            for c in cameras}
+
+
 def _add_world_camera(s, name: str, intr: Intrinsics, T_world_cam: np.ndarray) -> None:
     """A camera fixed in the world at an OpenCV pose, imaging like `intr` (as `sim.scene.camera_intrinsics_attrs`)."""
     if intr.has_distortion:
