@@ -105,7 +105,7 @@ def demos(tmp_path, monkeypatch):
 
 def _cfg(demos, model, out, **kw):
     kw.setdefault("fill", "telea")
-    return EraseConfig(dataset=demos, out=out, original=model, bg_iters=30, bg_rays=256, bg_frame_stride=1, threads=2,
+    return EraseConfig(workers=1, dataset=demos, out=out, original=model, bg_iters=30, bg_rays=256, bg_frame_stride=1, threads=2,
                        **kw)
 
 
@@ -270,7 +270,7 @@ def test_prompt_outside_the_image(demos, tmp_path):
     prompts = tmp_path / "prompts.json"
     prompts.write_text(json.dumps({"0": {"box": [2, 2, 20, 20]}, "1": {"box": [10, 10, 40, 20]}}))
     with pytest.raises(ValueError, match="episode 1, camera 'wrist', frame 0: prompt box"):
-        run_erase(EraseConfig(dataset=root, out=tmp_path / "c", prompts=prompts, fill="telea"))
+        run_erase(EraseConfig(workers=1, dataset=root, out=tmp_path / "c", prompts=prompts, fill="telea"))
     assert not (tmp_path / "c").exists()
 
 
@@ -283,7 +283,7 @@ def test_prompt_path_end_to_end(demos, tmp_path):
         boxes[str(i)] = {"box": [int(xs.min()) - 2, int(ys.min()) - 2, int(xs.max()) + 3, int(ys.max()) + 3]}
     prompts = tmp_path / "prompts.json"
     prompts.write_text(json.dumps(boxes))
-    run_erase(EraseConfig(dataset=root, out=tmp_path / "c", prompts=prompts, fill="telea", threads=2))
+    run_erase(EraseConfig(workers=1, dataset=root, out=tmp_path / "c", prompts=prompts, fill="telea", threads=2))
     e = EraseCache(tmp_path / "c").load(0)
     m, tr = e["mask_object"]["wrist"][:5] > 127, truth[0]["object"][:5]
     assert (m & tr).sum() / (m | tr).sum() > 0.6
@@ -291,17 +291,17 @@ def test_prompt_path_end_to_end(demos, tmp_path):
 
 def test_roi_prompt_through_the_pose_chain(demos, tmp_path):
     root, _, truth = demos
-    cfg = EraseConfig(dataset=root, out=tmp_path / "c", roi_min=(-HALF, -HALF, 0.0), roi_max=(HALF, HALF, HEIGHT),
+    cfg = EraseConfig(workers=1, dataset=root, out=tmp_path / "c", roi_min=(-HALF, -HALF, 0.0), roi_max=(HALF, HALF, HEIGHT),
                       fill="telea")
     run_erase(cfg)
     e = EraseCache(tmp_path / "c").load(1)
     m, tr = e["mask_object"]["wrist"] > 127, truth[1]["object"]
     assert (m & tr).sum() / (m | tr).sum() > 0.6
     with pytest.raises(ValueError, match="together"):
-        EraseConfig(dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0))
+        EraseConfig(workers=1, dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0))
     for bad in (0.2, float("nan")):  # millimetres meant, metres given; or no number
         with pytest.raises(ValueError, match="finger-plane-offset-m"):
-            EraseConfig(dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0), roi_max=(1, 1, 1), finger_plane_offset_m=bad)
+            EraseConfig(workers=1, dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0), roi_max=(1, 1, 1), finger_plane_offset_m=bad)
 
 
 def _static_episode(seed: int, T: int = 10):
@@ -349,3 +349,21 @@ def test_never_grasped_object_keeps_what_lies_on_it(tmp_path, monkeypatch):
         assert (erased & item).sum() / item.sum() > 0.9  # without the test it is erased with the box
     with pytest.raises(ValueError, match="--front-min-px >= 0"):
         _cfg(tmp_path / "demos", model, tmp_path / "bad", never_grasped=True, front_min_px=-1)
+
+
+def test_workers_compute_what_one_process_does(demos, tmp_path):
+    """--workers 2 runs masks and fill in two spawned processes, which load the inputs themselves (the ROI path: the
+    monkeypatched box model does not reach them); the cache is the one a single process writes."""
+    root, _, _ = demos
+    kw = dict(dataset=root, roi_min=(-HALF, -HALF, 0.0), roi_max=(HALF, HALF, HEIGHT), fill="nerf", bg_iters=30,
+              bg_rays=256, bg_frame_stride=1)
+    one = run_erase(EraseConfig(workers=1, out=tmp_path / "one", **kw))
+    two = run_erase(EraseConfig(workers=2, out=tmp_path / "two", **kw))
+    assert one["key"] == two["key"] and two["frames_erased_now"] == one["frames_erased_now"] > 0
+    a, b = EraseCache(tmp_path / "one"), EraseCache(tmp_path / "two")
+    for i in DatasetReader(root).indices:
+        ea, eb = a.load(i), b.load(i)
+        for k in ("object_free", "mask_object", "mask_gripper"):
+            np.testing.assert_array_equal(ea[k]["wrist"], eb[k]["wrist"], err_msg=f"episode {i}, {k}")
+    with pytest.raises(ValueError, match="--workers >= 0"):
+        EraseConfig(workers=-1, out=tmp_path / "bad", **kw)

@@ -31,7 +31,7 @@ def lab(tmp_path_factory):
     # The prompt path (original's box projected through the pose chain) with OpenCV fill keeps this test fast;
     # the model-based masks and the background NeRF are tested in tests/segment and tests/inpaint.
     cache = root / "erase"
-    run_erase(EraseConfig(dataset=demos, out=cache, roi_min=(-0.05, -0.05, 0.0), roi_max=(0.05, 0.05, 0.16),
+    run_erase(EraseConfig(workers=1, dataset=demos, out=cache, roi_min=(-0.05, -0.05, 0.0), roi_max=(0.05, 0.05, 0.16),
                           fill="telea"))
     return root, demos, model, cache
 

@@ -93,7 +93,7 @@ def tiny(tmp_path_factory):
     cap = lab.capture_object("popcorn", root / "cap", views=24, size=48)
     model = lab.train_model(cap, root / "model", seconds=0.0, steps=40)  # step-bounded: repeatable
     cache = root / "erase"
-    run_erase(EraseConfig(dataset=demos, out=cache, roi_min=(-0.05, -0.05, 0.0), roi_max=(0.05, 0.05, 0.16),
+    run_erase(EraseConfig(workers=1, dataset=demos, out=cache, roi_min=(-0.05, -0.05, 0.0), roi_max=(0.05, 0.05, 0.16),
                           fill="telea"))
     return root, demos, cap, model, cache
 

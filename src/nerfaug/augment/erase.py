@@ -21,8 +21,9 @@ import nerfaug
 from nerfaug.augment import erase_stages as S
 from nerfaug.augment import model_info
 from nerfaug.augment.erase_cache import (FORMAT, META, VERSION, EraseCache, EraseCacheError, clear_cache_dir, events_from_json, events_to_json,
-                                         read_episode, stage_file, write_episode, write_json)
+                                         read_episode, stage_file, write_json)
 from nerfaug.augment.erase_config import EraseConfig
+from nerfaug.augment.erase_jobs import fill_job, masks_job, run_jobs
 from nerfaug.data.atomic import atomic_write
 from nerfaug.data.episodes import DatasetReader
 
@@ -53,7 +54,7 @@ def _check_inputs(reader: DatasetReader, cfg: EraseConfig):
             raise ValueError(f"erase: camera {cam.name!r} ({cam.mount}) has no extrinsics "
                              f"({'T_gripper_cam' if cam.mount == 'wrist' else 'T_world_cam'})")
     model = prompts = sam = None
-    hashes = {"dataset_hash": reader.hash()}
+    hashes = {}
     if cfg.original is not None:
         model = load_original(cfg.original, meta, cfg)
         hashes["original_hash"] = model_info.file_hash(cfg.original)
@@ -204,7 +205,7 @@ def _run(cfg: EraseConfig, progress) -> dict:
     reader = DatasetReader(cfg.dataset)
     meta = reader.meta
     model, prompts, sam, robot, hashes = _check_inputs(reader, cfg)
-    key_inputs = {**hashes, "config": cfg.key_dict(), "code_version": nerfaug.__version__, "cache_version": VERSION}
+    key_inputs = {"dataset_hash": reader.hash(), **hashes, "config": cfg.key_dict(), "code_version": nerfaug.__version__, "cache_version": VERSION}
     key = hashlib.sha256(json.dumps(key_inputs, sort_keys=True).encode()).hexdigest()
     inputs = {k: v for k, v in key_inputs.items() if k != "config"}
     stage_keys = {stage: hashlib.sha256(json.dumps({**inputs, "config": d}, sort_keys=True).encode()).hexdigest()
@@ -237,17 +238,14 @@ def _run(cfg: EraseConfig, progress) -> dict:
             if what:
                 progress.update(bar, description=f"erase: {what}")
 
-    radius = _radius(model) if model is not None else 0.05
+    state = {"cfg": cfg, "reader": reader, "model": model, "prompts": prompts, "sam": sam, "robot": robot,
+             "radius": _radius(model) if model is not None else 0.05}
     # 1. first-pass masks per episode (resume: keep the readable ones)
     t0 = time.perf_counter()
-    computed = {"masks": False}
-    for i in reader.indices:
-        if _stage_ok(stage_file(root, i)) is None:
-            computed["masks"] = True
-            ep = _load_episode(reader, i)
-            _save_stage(stage_file(root, i), S.episode_masks(meta, ep, i, cfg, model, radius, prompts, sam, robot))
-        tick(1, f"masks, episode {i}")
-    if computed["masks"]:
+    todo = [i for i in reader.indices if _stage_ok(stage_file(root, i)) is None]
+    tick(len(reader) - len(todo))
+    run_jobs(masks_job, todo, cfg, state, lambda i, _: tick(1, f"masks, episode {i}"))
+    if todo:
         timings["masks_s"] = time.perf_counter() - t0
     # 2.+3. finger models / plates and the background NeRF, from a frame sample of all episodes
     t0 = time.perf_counter()
@@ -273,23 +271,10 @@ def _run(cfg: EraseConfig, progress) -> dict:
     tick(2, "filling")
     # 4. final masks and object-free frames per episode
     t0 = time.perf_counter()
-    frames = 0
-    for i in reader.indices:
-        try:
-            read_episode(root, i, [c.name for c in meta.cameras])
-            ok = True
-        except EraseCacheError:
-            ok = False
-        if not ok:
-            ep = _load_episode(reader, i)
-            st = _stage_ok(stage_file(root, i))
-            if st is None:  # deleted or corrupted since step 1
-                st = S.episode_masks(meta, ep, i, cfg, model, radius, prompts, sam, robot)
-            else:
-                st = _unpack_stage(st, meta)
-            write_episode(root, i, S.erase_episode(meta, ep, st, occluders, bg, cfg))
-            frames += ep.num_steps
-        tick(1, f"filling, episode {i}")
+    todo = [i for i in reader.indices if not _episode_ok(root, i, meta)]
+    tick(len(reader) - len(todo))
+    state.update(occluders=occluders, bg=bg)
+    frames = sum(run_jobs(fill_job, todo, cfg, state, lambda i, _: tick(1, f"filling, episode {i}")))
     if frames:
         timings["fill_s"] = time.perf_counter() - t0
     meta_doc["complete"] = True
@@ -299,6 +284,14 @@ def _run(cfg: EraseConfig, progress) -> dict:
         r.close()
     return {"cache": str(root), "key": key, "resumed": resumed, "episodes": len(reader),
             "frames_erased_now": frames, "seconds": time.perf_counter() - t_start, **timings}
+
+
+def _episode_ok(root: Path, i: int, meta) -> bool:
+    try:
+        read_episode(root, i, [c.name for c in meta.cameras])
+        return True
+    except EraseCacheError:
+        return False
 
 
 def _read_json(path: Path) -> dict | None:

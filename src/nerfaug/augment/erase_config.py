@@ -15,7 +15,7 @@ from nerfaug.segment.object_masks import MaskOptions
 
 # Fields that do not change what is computed: left out of the cache key.
 # Input files enter the key by their content hash, not their path.
-NOT_IN_KEY = ("dataset", "out", "device", "threads", "rebuild", "original", "prompts", "sam_checkpoint",
+NOT_IN_KEY = ("dataset", "out", "device", "threads", "workers", "rebuild", "original", "prompts", "sam_checkpoint",
               "gripper_mjcf")
 # The fields each cached stage depends on (besides the inputs and the stages before it): changing a later
 # stage's field keeps the earlier stages' files.
@@ -128,6 +128,9 @@ class EraseConfig:
     threads: int = 0
     """Torch threads for a GPU run's CPU side (0: all cores). On the CPU the NeRF work runs on one thread with
     denormals flushed: measured 50x faster than two threads that compute on denormal floats."""
+    workers: int = 0
+    """Processes computing episodes at once in the per-episode steps (masks, fill); 0: one per core. The result
+    does not depend on it."""
     seed: int = 0
     """Seed of the background NeRF and of frame subsampling."""
     rebuild: bool = False
@@ -146,9 +149,9 @@ class EraseConfig:
             raise ValueError(f"erase: --roi-min {self.roi_min} must be below --roi-max {self.roi_max} on every axis")
         if self.sam_checkpoint is not None and self.prompts is None:
             raise ValueError("erase: --sam-checkpoint needs --prompts (it segments the prompted first frames)")
-        if self.fill_grow_px < 0 or self.bg_frame_stride < 1 or self.threads < 0 or self.front_min_px < 0:
-            raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0, --front-min-px >= 0 "
-                             "are required")
+        if min(self.fill_grow_px, self.threads, self.front_min_px, self.workers) < 0 or self.bg_frame_stride < 1:
+            raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0, --front-min-px >= 0, "
+                             "--workers >= 0 are required")
         if not (self.bg_height_m > 0 and self.bg_max_extent_m > 0):
             raise ValueError("erase: --bg-height-m and --bg-max-extent-m must be > 0")
         if not abs(self.finger_plane_offset_m) <= 0.05:  # also refuses nan

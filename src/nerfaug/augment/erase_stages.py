@@ -156,18 +156,25 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
 
 def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
                device: str, chunk: int = 1 << 15) -> np.ndarray:
-    """Render the background model at the region's pixels of every frame -> uint8 [T, H, W, 3] (0 elsewhere)."""
+    """Render the background model at the region's pixels of every frame -> uint8 [T, H, W, 3] (0 elsewhere).
+
+    A pixel is rendered once per distinct camera pose (a static camera has one; a wrist camera repeats its pose
+    while the arm stands still) and copied to every frame that asks for it: the same ray, the same colour."""
     T, H, W = region.shape
     out = np.zeros((T, H, W, 3), np.uint8)
     f, v, u = np.nonzero(region)
     if not len(f):
         return out
-    R = torch.tensor(T_world_cam[f, :3, :3], dtype=torch.float32)
-    d = torch.einsum("nij,nj->ni", R, torch.from_numpy(dirs[v, u]))
-    o = torch.tensor(T_world_cam[f, :3, 3], dtype=torch.float32)
+    _, first, pose_id = np.unique(np.asarray(T_world_cam, np.float32).reshape(T, -1), axis=0,
+                                  return_index=True, return_inverse=True)  # first: a frame of each pose
+    ray, back = np.unique((pose_id.reshape(-1)[f] * H + v) * W + u, return_inverse=True)
+    g, rv, ru = first[ray // (H * W)], (ray // W) % H, ray % W
+    R = torch.tensor(T_world_cam[g, :3, :3], dtype=torch.float32)
+    d = torch.einsum("nij,nj->ni", R, torch.from_numpy(dirs[rv, ru]))
+    o = torch.tensor(T_world_cam[g, :3, 3], dtype=torch.float32)
     rgb = torch.cat([render_rays_fast(bg, o[s:s + chunk].to(device), d[s:s + chunk].to(device)).cpu()
                      for s in range(0, len(o), chunk)])
-    out[f, v, u] = (rgb.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
+    out[f, v, u] = (rgb.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()[back.reshape(-1)]
     return out
 
 

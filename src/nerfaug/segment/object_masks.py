@@ -59,19 +59,24 @@ class MaskOptions:
 
 
 def render_model(model, intr: Intrinsics, T_obj_cam: np.ndarray, chunk: int, device: str = "cpu"):
-    """-> rgb uint8 [T, H, W, 3], alpha float32 [T, H, W], depth float32 [T, H, W] at every pose (no grad)."""
+    """-> rgb uint8 [T, H, W, 3], alpha float32 [T, H, W], depth float32 [T, H, W] at every pose (no grad).
+
+    Each distinct pose is rendered once (a resting object in a static camera keeps one for many frames)."""
+    H, W = intr.height, intr.width
+    if not len(T_obj_cam):
+        z = np.zeros((0, H, W), np.float32)
+        return np.zeros((0, H, W, 3), np.uint8), z, z
+    poses = np.asarray(T_obj_cam, np.float32)
+    _, first, back = np.unique(poses.reshape(len(poses), -1), axis=0, return_index=True, return_inverse=True)
     rgbs, alphas, depths = [], [], []
-    for s in range(0, len(T_obj_cam), chunk):
+    for s in range(0, len(first), chunk):
         with torch.no_grad():
-            c, a, d = model.render(intr, torch.tensor(T_obj_cam[s:s + chunk], dtype=torch.float32, device=device))
+            c, a, d = model.render(intr, torch.from_numpy(poses[first[s:s + chunk]]).to(device))
         rgbs.append((c.float().clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy())
         alphas.append(a.float().cpu().numpy())
         depths.append(d.float().cpu().numpy())
-    H, W = intr.height, intr.width
-    if not alphas:
-        z = np.zeros((0, H, W), np.float32)
-        return np.zeros((0, H, W, 3), np.uint8), z, z
-    return np.concatenate(rgbs), np.concatenate(alphas), np.concatenate(depths)
+    back = back.reshape(-1)
+    return np.concatenate(rgbs)[back], np.concatenate(alphas)[back], np.concatenate(depths)[back]
 
 
 GAIN_RANGE = (0.25, 2.0)  # beyond this the "object" pixels are surely something else (a wrong pose, a hand)
