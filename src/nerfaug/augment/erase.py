@@ -114,7 +114,7 @@ def _one_prompt(v: dict, path, k):
         raise ValueError(f"prompts file {path}: episode {k!r}: {e}") from None
 
 
-_STAGE_FILES = {"masks": ("stage_masks",), "occluders": ("gripper.npz",), "background": ("background",),
+_STAGE_FILES = {"masks": ("stage_masks",), "occluders": ("gripper.npz",), "background": ("background", "scene.npz"),
                 "final": ("episodes",)}
 
 
@@ -159,6 +159,7 @@ def _save_stage(path: Path, st: dict) -> None:
     arrays = {"T_world_obj": st["T_world_obj"], "grasp_events_json": np.array(json.dumps(events_to_json(st["grasp_events"])))}
     for cam, m in st["mask"].items():
         arrays[f"mask/{cam}"], arrays[f"front/{cam}"], arrays[f"gain/{cam}"] = m, st["front"][cam], st["gain"][cam]
+        arrays[f"depth/{cam}"] = st["depth"][cam]
     for cam, m in st.get("robot", {}).items():
         arrays[f"robot/{cam}"], arrays[f"robot_depth/{cam}"] = m, st["robot_depth"][cam]
         arrays[f"robot_behind/{cam}"] = st["robot_behind"][cam]
@@ -173,6 +174,7 @@ def _unpack_stage(d: dict, meta) -> dict:
             "mask": {c.name: d[f"mask/{c.name}"] for c in meta.cameras},
             "front": {c.name: d[f"front/{c.name}"] for c in meta.cameras},
             "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras},
+            "depth": {c.name: d[f"depth/{c.name}"] for c in meta.cameras},
             **{g: {c.name: d[f"{g}/{c.name}"] for c in meta.cameras if f"{g}/{c.name}" in d}
                for g in ("robot", "robot_depth", "robot_behind")}}
 
@@ -268,12 +270,13 @@ def _run(cfg: EraseConfig, progress) -> dict:
         del samples
     else:
         tick(len(reader))
+    scene = scene_layers(root, meta, bg, cfg)
     tick(2, "filling")
     # 4. final masks and object-free frames per episode
     t0 = time.perf_counter()
     todo = [i for i in reader.indices if not _episode_ok(root, i, meta)]
     tick(len(reader) - len(todo))
-    state.update(occluders=occluders, bg=bg)
+    state.update(occluders=occluders, bg=bg, scene=scene)
     frames = sum(run_jobs(fill_job, todo, cfg, state, lambda i, _: tick(1, f"filling, episode {i}")))
     if frames:
         timings["fill_s"] = time.perf_counter() - t0
@@ -292,6 +295,23 @@ def _episode_ok(root: Path, i: int, meta) -> bool:
         return True
     except EraseCacheError:
         return False
+
+
+def scene_layers(root: Path, meta, bg, cfg) -> dict | None:
+    """The static cameras' scene (`erase_stages.scene_layers`) from root/scene.npz, made and saved when missing;
+    None without --scene-occlusion, a background NeRF or a static camera."""
+    if not (cfg.scene_occlusion and bg is not None and any(c.mount == "static" for c in meta.cameras)):
+        return None
+    path = root / "scene.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {c.name: (z[f"rgb/{c.name}"], z[f"z/{c.name}"]) for c in meta.cameras if c.mount == "static"}
+    except (OSError, KeyError, ValueError, EOFError):
+        pass
+    scene = S.scene_layers(meta, bg, cfg.device)
+    arrays = {f"{k}/{cam}": v for cam, (rgb, z) in scene.items() for k, v in (("rgb", rgb), ("z", z))}
+    atomic_write(path, lambda tmp: _savez(tmp, arrays))
+    return scene
 
 
 def _read_json(path: Path) -> dict | None:

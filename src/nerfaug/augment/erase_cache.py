@@ -30,10 +30,11 @@ from nerfaug.data.atomic import atomic_write, write_json_atomic
 from nerfaug.geometry.pose_chain import GraspEvent
 
 FORMAT = "nerfaug-erase-cache"
-VERSION = 5  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper;
-# 5: stage masks hold `front` (pixels in front of a never-grasped object), mask_gripper includes them
+VERSION = 6  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper;
+# 5: stage masks hold `front` (pixels in front of a never-grasped object), mask_gripper includes them;
+# 6: stage masks hold the original's rendered depth; scene.npz (static cameras' scene), hidden object pixels occluders
 META = "erase.json"
-_OURS = (META, "stage_masks", "gripper.npz", "background", "episodes")
+_OURS = (META, "stage_masks", "gripper.npz", "background", "scene.npz", "episodes")
 
 
 class EraseCacheError(ValueError):

@@ -118,6 +118,15 @@ class EraseConfig:
     + this), the pads' inner faces at 0 (the gripper frame's origin must be the tool centre point)."""
     harmonise: bool = True
     """Carry the frame's shading at the hole's border (a moving shadow, exposure) into the rendered fill."""
+    scene_occlusion: bool = True
+    """Static cameras (with the background NeRF): pixels of the original's render that the scene hides (the
+    background NeRF's surface nearer than the render by --scene-margin-m, the frame showing its colour: a
+    bottle's lower half behind the chest's wall) are not the object but occluders, kept in every frame and
+    stored with their depth, so augment draws the novel object behind them too."""
+    scene_margin_m: float = 0.03
+    """How much nearer than the object the scene's surface must be to hide it (metres)."""
+    scene_threshold: float = 0.1
+    """Largest per-channel difference (of 1.0) between the frame and the scene's render for a hidden pixel."""
     static_plate: bool = False
     """Static cameras fill from their background plate (per-pixel median of object-free observations) instead of
     the NeRF; measured worse in the lab (the gripper hovers over the object's place, so the median keeps it)."""
@@ -152,6 +161,9 @@ class EraseConfig:
         if min(self.fill_grow_px, self.threads, self.front_min_px, self.workers) < 0 or self.bg_frame_stride < 1:
             raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0, --front-min-px >= 0, "
                              "--workers >= 0 are required")
+        if not (self.scene_margin_m >= 0 and 0 < self.scene_threshold <= 1):
+            raise ValueError(f"erase: --scene-margin-m >= 0 and --scene-threshold in (0, 1] are required, got "
+                             f"{self.scene_margin_m}, {self.scene_threshold}")
         if not (self.bg_height_m > 0 and self.bg_max_extent_m > 0):
             raise ValueError("erase: --bg-height-m and --bg-max-extent-m must be > 0")
         if not abs(self.finger_plane_offset_m) <= 0.05:  # also refuses nan

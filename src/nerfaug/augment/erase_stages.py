@@ -16,7 +16,7 @@ import torch
 
 from nerfaug.augment import trajectory
 from nerfaug.geometry.pose_chain import T_obj_cam as chain_T_obj_cam
-from nerfaug.inpaint.background import BackgroundModel, auto_box, render_rays_fast
+from nerfaug.inpaint.background import BackgroundModel, auto_box, render_rays_fast, render_surface
 from nerfaug.inpaint.harmonise import harmonise
 from nerfaug.inpaint.opencv_fill import fill_opencv
 from nerfaug.inpaint.plate import estimate_plate
@@ -41,6 +41,8 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
     """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "front": {cam: uint8 {0, 1}} (in front of the
     object: `front_of_object`, never-grasped objects only),
     "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model),
+    "depth": {cam: float16 [T, H, W]} (the original's rendered z-depth on its silhouette, metres; 0 off it and
+    without its model),
     "robot": {cam: uint8 {0, 255}}, "robot_depth": {cam: float16 metres}, "robot_behind": {cam: uint8 [T, H, W, 3]}
     (with `robot`, {cam: GripperRenderer}: the gripper's pixels in front of the object (`in_front`; all of them
     without the object's model), their z-depth, and its rendered colour where the object hid it (0 elsewhere:
@@ -49,7 +51,7 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
-    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "robot": {},
+    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "depth": {}, "robot": {},
            "robot_depth": {}, "robot_behind": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
@@ -60,14 +62,16 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
                                                            colour=cfg.restore_fingers, whole=True)
             occ = whole.astype(np.uint8) * 255
         if model is not None:
-            m, front, gain, occ = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
-                                                   occluders=occ, device=cfg.device, occluder_depth=occ_depth)
+            m, front, gain, occ, depth = masks_from_model(model, intr, frames, T_oc, held, radius_m,
+                                                          cfg.mask_options(), occluders=occ, device=cfg.device,
+                                                          occluder_depth=occ_depth)
         else:
             gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
                               f"{where}, camera {cam.name!r}")
-            front = np.zeros(m.shape, np.uint8)
+            front, depth = np.zeros(m.shape, np.uint8), np.zeros(m.shape, np.float32)
         out["mask"][cam.name], out["front"][cam.name], out["gain"][cam.name] = m, front, gain
+        out["depth"][cam.name] = depth.astype(np.float16)
         if occ is not None:
             out["robot"][cam.name] = occ
             out["robot_depth"][cam.name] = np.where(occ > 0, occ_depth, 0).astype(np.float16)
@@ -154,6 +158,37 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
     return train_background(RaySet(groups), lo, hi, cfg.background_options(), cfg.device, progress)
 
 
+def scene_layers(meta, bg: BackgroundModel, device: str, chunk: int = 1 << 13) -> dict:
+    """Each static camera's view of the background model, rendered once (its pose is fixed) -> {camera: (rgb uint8
+    [H, W, 3], z float32 [H, W]: camera z-depth in metres of the scene's first surface, inf where there is none)}."""
+    out = {}
+    for cam in meta.cameras:
+        if cam.mount != "static":
+            continue
+        d_cam = unit_rays_cam(cam.intrinsics)
+        T = np.asarray(cam.T_world_cam, np.float32)
+        d = torch.from_numpy(d_cam.reshape(-1, 3) @ T[:3, :3].T)
+        o = torch.from_numpy(T[:3, 3]).expand(len(d), 3)
+        parts = [render_surface(bg, o[s:s + chunk].to(device), d[s:s + chunk].to(device)) for s in range(0, len(d), chunk)]
+        rgb = torch.cat([p[0].cpu() for p in parts]).clamp(0, 1).numpy()
+        t = torch.cat([p[1].cpu() for p in parts]).numpy()
+        H, W = cam.intrinsics.height, cam.intrinsics.width
+        out[cam.name] = ((rgb * 255 + 0.5).astype(np.uint8).reshape(H, W, 3),
+                         (t * d_cam.reshape(-1, 3)[:, 2]).astype(np.float32).reshape(H, W))
+    return out
+
+
+def behind_scene(frames: np.ndarray, obj_depth: np.ndarray, scene_rgb: np.ndarray, scene_z: np.ndarray,
+                 margin_m: float, threshold: float) -> np.ndarray:
+    """Pixels of the object's render that the static scene hides -> bool [T, H, W]: the scene's surface is nearer
+    than the object's render by more than margin_m, and the frame shows the scene's colour there (every channel
+    within threshold, of 1.0: a surface the model misplaced, or the scene in a passing shadow, does not count).
+    frames uint8 [T, H, W, 3]; obj_depth [T, H, W] (0: not the object); scene_rgb [H, W, 3], scene_z [H, W]."""
+    near = (obj_depth > 0) & (scene_z[None] < obj_depth.astype(np.float32) - margin_m)
+    same = np.abs(frames.astype(np.int16) - scene_rgb[None].astype(np.int16)).max(-1) <= threshold * 255
+    return near & same
+
+
 def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
                device: str, chunk: int = 1 << 15) -> np.ndarray:
     """Render the background model at the region's pixels of every frame -> uint8 [T, H, W, 3] (0 elsewhere).
@@ -178,11 +213,13 @@ def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region
     return out
 
 
-def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
+def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg,
+                  scene: dict | None = None) -> dict:
     """-> the cache entry of one episode: object_free, mask_object, mask_gripper (everything in front of the object:
-    fingers or robot, and the stage's `front` pixels), depth_gripper (z-depth in metres of the visible fingers, or
-    of the whole gripper when rendered from its MJCF; 0 where not known: always in front), exposure_gain per camera,
-    pose chain."""
+    fingers or robot, the stage's `front` pixels, and with `scene` (`scene_layers`) the static scene where it hides
+    the object: `behind_scene`), depth_gripper (z-depth in metres of the visible fingers, of the whole gripper
+    when rendered from its MJCF, of the scene's surface; 0 where not known: always in front), exposure_gain per
+    camera, pose chain."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
              "object_free": {}, "mask_object": {}, "mask_gripper": {}, "depth_gripper": {},
@@ -193,6 +230,11 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0
         occ = np.where(front, 255, occ).astype(np.uint8)
+        hidden = np.zeros(front.shape, bool)
+        if scene is not None and cam.name in scene and "depth" in stage:
+            hidden = behind_scene(frames, stage["depth"][cam.name], *scene[cam.name], cfg.scene_margin_m,
+                                  cfg.scene_threshold) & (stage["mask"][cam.name] > 0) & (occ == 0)
+            occ[hidden] = 255
         mask = np.where(occ > 0, 0, stage["mask"][cam.name]).astype(np.uint8)
         k = _disk(cfg.fill_grow_px) if cfg.fill_grow_px > 0 else np.ones((1, 1), np.uint8)
         region = np.stack([cv2.dilate((m > 127).astype(np.uint8), k) for m in mask]) & (occ == 0)
@@ -220,6 +262,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
             fingers, colour, depth = finger_layers(occluders[cam.name], ep.gripper_opening, cam.intrinsics,
                                                    cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
+        if hidden.any():
+            depth = np.where(hidden, scene[cam.name][1][None], depth)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask

@@ -51,6 +51,8 @@ class EraseBenchConfig:
     """Give erase the lab gripper's MJCF (`nerfaug sim gripper-mjcf`): occluder masks and depth rendered from it."""
     threads: int = 2
     """Torch threads."""
+    workers: int = 0
+    """Erase's worker processes for its per-episode steps (0: one per core)."""
     seed: int = 0
     """First recording seed."""
 
@@ -207,7 +209,7 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     model, train_s = _ensure_model(cfg, reader.meta.object_name, root, lab.capture_depth(task))
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
-                       seed=cfg.seed, static_plate=cfg.static_plate,
+                       workers=cfg.workers, seed=cfg.seed, static_plate=cfg.static_plate,
                        never_grasped=get_task(task).swap_role == "static",
                        gripper_mjcf=lab.gripper_mjcf(demos) if cfg.gripper_mjcf else None)
     res = run_erase(ecfg)

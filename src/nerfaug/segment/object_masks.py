@@ -8,6 +8,7 @@ boundary in is the pose uncertainty projected to pixels, larger while the object
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -152,14 +153,20 @@ def in_front(occ: np.ndarray, occ_depth: np.ndarray, alpha: np.ndarray, depth: n
     return (occ > 0) & ((occ_depth <= 0) | (alpha < 0.5) | ~(depth > 0) | (occ_depth < depth))
 
 
+class ModelMasks(NamedTuple):
+    mask: np.ndarray  # soft mask uint8 [T, H, W] of the object's visible pixels
+    front: np.ndarray  # uint8 [T, H, W] {0, 1}: `front_of_object` (zeros when opts.front_min_px is 0)
+    gain: np.ndarray  # exposure gain float32 [T] (`exposure_gain`)
+    occluders: np.ndarray | None  # kept in front, uint8 {0, 255} (`in_front` with occluder_depth; None without)
+    depth: np.ndarray  # the render's z-depth float32 [T, H, W] in metres on its silhouette (alpha >= 0.5), 0 off it
+
+
 def masks_from_model(
     model, intr: Intrinsics, frames: np.ndarray, T_obj_cam: np.ndarray, held: np.ndarray, radius_m: float,
     opts: MaskOptions, occluders: np.ndarray | None = None, device: str = "cpu",
     occluder_depth: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-    """One camera of one episode -> (soft mask uint8 [T, H, W], front uint8 [T, H, W] {0, 1} (`front_of_object`,
-    zeros when opts.front_min_px is 0), exposure gain float32 [T] (`exposure_gain`), the occluders kept in front
-    uint8 [T, H, W] {0, 255} (`in_front` with occluder_depth, else the occluders as given; None without them)).
+) -> ModelMasks:
+    """One camera of one episode -> `ModelMasks`.
 
     frames uint8 [T, H, W, 3]; T_obj_cam [T, 4, 4]; held bool [T] (object in the gripper); radius_m the object's
     bounding radius; occluders uint8 [T, H, W] (> 0: in front of the object, never object) with their z-depth
@@ -193,4 +200,5 @@ def masks_from_model(
         out[t] = feather(m)
         if occ is not None:
             out[t][occ > 0] = 0
-    return out, front, exposure_gain(frames, rgb, alpha), given
+    depth = np.where((alpha >= 0.5) & np.isfinite(depth), depth, 0.0).astype(np.float32)
+    return ModelMasks(out, front, exposure_gain(frames, rgb, alpha), given, depth)

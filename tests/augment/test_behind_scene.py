@@ -1,0 +1,55 @@
+"""`behind_scene` by hand: the static scene hides an object pixel when it is nearer by the margin and the frame
+shows the scene's colour there."""
+
+import numpy as np
+
+from nerfaug.augment.erase_stages import behind_scene
+
+
+def test_behind_scene_by_hand():
+    frames = np.zeros((2, 1, 4, 3), np.uint8)
+    frames[:, 0] = [[100, 50, 20], [100, 50, 20], [200, 200, 200], [100, 50, 20]]
+    scene_rgb = np.array([[[105, 45, 20], [100, 50, 20], [100, 50, 20], [100, 50, 20]]], np.uint8)
+    scene_z = np.array([[1.0, 1.0, 1.0, 1.3]], np.float32)
+    obj = np.array([[[1.2, 1.02, 1.2, 1.2]], [[0.0, 1.2, 1.2, 1.2]]], np.float16)
+    got = behind_scene(frames, obj, scene_rgb, scene_z, margin_m=0.03, threshold=0.1)
+    # pixel 0: nearer by 0.2 m, colour within 5 levels; 1: only 2 cm nearer; 2: the frame shows something else;
+    # 3: the scene is behind the object; frame 1, pixel 0: not the object
+    np.testing.assert_array_equal(got, [[[True, False, False, False]], [[False, True, False, False]]])
+
+
+def test_erase_episode_keeps_the_scene_where_it_hides_the_object(tmp_path):
+    """A static view of an object half behind a wall: the hidden half leaves the object mask, joins the occluders
+    with the wall's depth, and keeps the frame's own pixels; the visible half is erased."""
+    from nerfaug.augment.erase_config import EraseConfig
+    from nerfaug.augment.erase_stages import erase_episode
+    from nerfaug.data.schema import CameraSpec, DatasetMeta, Episode
+    from nerfaug.geometry import camera
+
+    H = W = 16
+    intr = camera.Intrinsics(W, H, 20.0, 20.0, 8.0, 8.0)
+    meta = DatasetMeta("t", "bottle", 10.0, 0.0, [CameraSpec("s", intr, "static", T_world_cam=np.eye(4))])
+    T = 3
+    frames = np.full((T, H, W, 3), 180, np.uint8)
+    wall = np.zeros((H, W), bool)
+    wall[10:] = True
+    frames[:, wall] = (90, 60, 30)
+    obj = np.zeros((T, H, W), bool)
+    obj[:, 4:14, 6:10] = True  # its render: rows 10-13 lie behind the wall
+    frames[obj & ~wall[None]] = (20, 160, 20)
+    ep = Episode({"s": frames}, np.repeat(np.eye(4)[None], T, 0), np.full(T, 0.08), np.zeros((T, 7), np.float32))
+    stage = {"T_world_obj": np.repeat(np.eye(4)[None], T, 0), "grasp_events": [],
+             "mask": {"s": obj.astype(np.uint8) * 255}, "front": {"s": np.zeros((T, H, W), np.uint8)},
+             "gain": {"s": np.ones(T, np.float32)}, "depth": {"s": np.where(obj, 1.3, 0).astype(np.float16)}}
+    scene_rgb = np.where(wall[..., None], np.array([92, 58, 30], np.uint8), np.uint8(180)).astype(np.uint8)
+    scene = {"s": (scene_rgb, np.where(wall, 1.1, 1.5).astype(np.float32))}
+    occ = {"s": (frames[0], np.zeros((H, W), bool))}  # no plate: nothing else moves
+    cfg = EraseConfig(dataset=tmp_path / "d", out=tmp_path / "o", roi_min=(0, 0, 0), roi_max=(1, 1, 1), fill="telea")
+    e = erase_episode(meta, ep, stage, occ, None, cfg, scene)
+    hidden = obj & wall[None]
+    assert (e["mask_object"]["s"][hidden] == 0).all() and (e["mask_object"]["s"][obj & ~wall[None]] > 127).all()
+    assert (e["mask_gripper"]["s"][hidden] == 255).all()
+    np.testing.assert_allclose(e["depth_gripper"]["s"][hidden].astype(np.float32), 1.1, atol=1e-3)
+    np.testing.assert_array_equal(e["object_free"]["s"][hidden], frames[hidden])
+    without = erase_episode(meta, ep, stage, occ, None, cfg, None)
+    assert (without["mask_object"]["s"][hidden] > 127).all()
