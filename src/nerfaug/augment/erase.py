@@ -20,8 +20,9 @@ import torch
 import nerfaug
 from nerfaug.augment import erase_stages as S
 from nerfaug.augment import model_info
-from nerfaug.augment.erase_cache import (FORMAT, META, VERSION, EraseCache, EraseCacheError, clear_cache_dir, events_from_json, events_to_json,
-                                         read_episode, stage_file, write_json)
+from nerfaug.augment.erase_cache import (FORMAT, META, SCENE, VERSION, EraseCache, EraseCacheError, clear_cache_dir, events_from_json, events_to_json,
+                                         read_episode, read_scene, stage_file, write_json,
+                                         write_scene)
 from nerfaug.augment.erase_config import EraseConfig
 from nerfaug.augment.erase_jobs import fill_job, masks_job, run_jobs
 from nerfaug.data.atomic import atomic_write
@@ -114,7 +115,7 @@ def _one_prompt(v: dict, path, k):
         raise ValueError(f"prompts file {path}: episode {k!r}: {e}") from None
 
 
-_STAGE_FILES = {"masks": ("stage_masks",), "occluders": ("gripper.npz",), "background": ("background", "scene.npz"),
+_STAGE_FILES = {"masks": ("stage_masks",), "occluders": ("gripper.npz",), "background": ("background", SCENE),
                 "final": ("episodes",)}
 
 
@@ -298,19 +299,14 @@ def _episode_ok(root: Path, i: int, meta) -> bool:
 
 
 def scene_layers(root: Path, meta, bg, cfg) -> dict | None:
-    """The static cameras' scene (`erase_stages.scene_layers`) from root/scene.npz, made and saved when missing;
-    None without --scene-occlusion, a background NeRF or a static camera."""
+    """The static cameras' scene (`erase_stages.scene_layers`) from the cache, made and saved when missing; None
+    without --scene-occlusion, a background NeRF or a static camera."""
     if not (cfg.scene_occlusion and bg is not None and any(c.mount == "static" for c in meta.cameras)):
         return None
-    path = root / "scene.npz"
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {c.name: (z[f"rgb/{c.name}"], z[f"z/{c.name}"]) for c in meta.cameras if c.mount == "static"}
-    except (OSError, KeyError, ValueError, EOFError):
-        pass
-    scene = S.scene_layers(meta, bg, cfg.device)
-    arrays = {f"{k}/{cam}": v for cam, (rgb, z) in scene.items() for k, v in (("rgb", rgb), ("z", z))}
-    atomic_write(path, lambda tmp: _savez(tmp, arrays))
+    scene = read_scene(root)
+    if scene is None:
+        scene = S.scene_layers(meta, bg, cfg.device)
+        write_scene(root, scene)
     return scene
 
 

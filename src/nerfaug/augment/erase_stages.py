@@ -23,7 +23,7 @@ from nerfaug.inpaint.plate import estimate_plate
 from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
 from nerfaug.segment.fingers import finger_layers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
-from nerfaug.segment.object_masks import masks_from_model
+from nerfaug.segment.object_masks import behind_scene, masks_from_model
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
 from nerfaug.segment.refine import _disk, feather
 
@@ -178,17 +178,6 @@ def scene_layers(meta, bg: BackgroundModel, device: str, chunk: int = 1 << 13) -
     return out
 
 
-def behind_scene(frames: np.ndarray, obj_depth: np.ndarray, scene_rgb: np.ndarray, scene_z: np.ndarray,
-                 margin_m: float, threshold: float) -> np.ndarray:
-    """Pixels of the object's render that the static scene hides -> bool [T, H, W]: the scene's surface is nearer
-    than the object's render by more than margin_m, and the frame shows the scene's colour there (every channel
-    within threshold, of 1.0: a surface the model misplaced, or the scene in a passing shadow, does not count).
-    frames uint8 [T, H, W, 3]; obj_depth [T, H, W] (0: not the object); scene_rgb [H, W, 3], scene_z [H, W]."""
-    near = (obj_depth > 0) & (scene_z[None] < obj_depth.astype(np.float32) - margin_m)
-    same = np.abs(frames.astype(np.int16) - scene_rgb[None].astype(np.int16)).max(-1) <= threshold * 255
-    return near & same
-
-
 def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
                device: str, chunk: int = 1 << 15) -> np.ndarray:
     """Render the background model at the region's pixels of every frame -> uint8 [T, H, W, 3] (0 elsewhere).
@@ -230,11 +219,11 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0
         occ = np.where(front, 255, occ).astype(np.uint8)
-        hidden = np.zeros(front.shape, bool)
+        by_scene = np.zeros(front.shape, bool)
         if scene is not None and cam.name in scene and "depth" in stage:
-            hidden = behind_scene(frames, stage["depth"][cam.name], *scene[cam.name], cfg.scene_margin_m,
+            by_scene = behind_scene(frames, stage["depth"][cam.name], *scene[cam.name], cfg.scene_margin_m,
                                   cfg.scene_threshold) & (stage["mask"][cam.name] > 0) & (occ == 0)
-            occ[hidden] = 255
+            occ[by_scene] = 255
         mask = np.where(occ > 0, 0, stage["mask"][cam.name]).astype(np.uint8)
         k = _disk(cfg.fill_grow_px) if cfg.fill_grow_px > 0 else np.ones((1, 1), np.uint8)
         region = np.stack([cv2.dilate((m > 127).astype(np.uint8), k) for m in mask]) & (occ == 0)
@@ -262,8 +251,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
             fingers, colour, depth = finger_layers(occluders[cam.name], ep.gripper_opening, cam.intrinsics,
                                                    cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
-        if hidden.any():
-            depth = np.where(hidden, scene[cam.name][1][None], depth)
+        if by_scene.any():
+            depth = np.where(by_scene, scene[cam.name][1][None], depth)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask

@@ -3,7 +3,7 @@ shows the scene's colour there."""
 
 import numpy as np
 
-from nerfaug.augment.erase_stages import behind_scene
+from nerfaug.segment.object_masks import behind_scene
 
 
 def test_behind_scene_by_hand():
@@ -53,3 +53,54 @@ def test_erase_episode_keeps_the_scene_where_it_hides_the_object(tmp_path):
     np.testing.assert_array_equal(e["object_free"]["s"][hidden], frames[hidden])
     without = erase_episode(meta, ep, stage, occ, None, cfg, None)
     assert (without["mask_object"]["s"][hidden] > 127).all()
+
+
+class _Square:
+    """A novel object seen from the static camera: a red square at 1.3 m (its render ignores the pose)."""
+
+    bbox = (np.array([-0.02, -0.02, 0.0]), np.array([0.02, 0.02, 0.1]))
+
+    def render(self, intr, T_obj_cam):
+        import torch
+
+        B, H, W = len(T_obj_cam), intr.height, intr.width
+        alpha = torch.zeros(B, H, W)
+        alpha[:, 4:14, 6:10] = 1.0
+        rgb = torch.zeros(B, H, W, 3)
+        rgb[..., 0] = 0.9
+        return rgb, alpha, alpha * 1.3
+
+
+def test_augment_draws_the_novel_object_behind_the_scene():
+    """Where the erase cache's scene is nearer than the novel object and the object-free frame shows it (not
+    filled by erase), the scene stays on top; elsewhere the object is drawn."""
+    from nerfaug.augment.render import RenderOptions, render_episode
+    from nerfaug.data.schema import CameraSpec, DatasetMeta, Episode
+    from nerfaug.geometry import camera
+
+    H = W = 16
+    intr = camera.Intrinsics(W, H, 20.0, 20.0, 8.0, 8.0)
+    meta = DatasetMeta("t", "bottle", 10.0, 0.0, [CameraSpec("s", intr, "static", T_world_cam=np.eye(4))])
+    T = 2
+    free = np.full((T, H, W, 3), 180, np.uint8)
+    wall = np.zeros((H, W), bool)
+    wall[10:] = True
+    free[:, wall] = (90, 60, 30)
+    mask_object = np.zeros((T, H, W), np.uint8)
+    mask_object[1, 12:, 6:8] = 255  # erase filled these in frame 1: not observed, the scene there is a guess
+    entry = {"T_world_obj": np.repeat(np.eye(4)[None], T, 0), "grasp_events": [], "object_free": {"s": free},
+             "mask_object": {"s": mask_object}, "mask_gripper": {"s": np.zeros((T, H, W), np.uint8)},
+             "depth_gripper": {"s": np.zeros((T, H, W), np.float16)}}
+    ep = Episode({"s": free}, np.repeat(np.eye(4)[None], T, 0), np.full(T, 0.08), np.zeros((T, 7), np.float32))
+    scene = {"s": (np.where(wall[..., None], np.array([92, 58, 30], np.uint8), np.uint8(180)).astype(np.uint8),
+                   np.where(wall, 1.1, 1.5).astype(np.float32))}
+    opts = RenderOptions(noise_t_m=0.0, noise_r_rad=0.0, shadow=False, match_exposure=False)
+    frames, masks = render_episode(_Square(), meta, ep, entry, opts, 0, scene=scene)
+    square = np.zeros((H, W), bool)
+    square[4:14, 6:10] = True
+    hidden = square & wall
+    assert (masks["s"][0][hidden] == 0).all() and (masks["s"][0][square & ~wall] == 255).all()
+    np.testing.assert_array_equal(frames["s"][0][hidden], free[0][hidden])
+    assert (masks["s"][1][12:14, 6:8] == 255).all() and (masks["s"][1][12:14, 8:10] == 0).all()
+    plain, m_plain = render_episode(_Square(), meta, ep, entry, opts, 0)
+    assert (m_plain["s"][:, square] == 255).all()
