@@ -40,7 +40,8 @@ def test_erase_episode_keeps_the_scene_where_it_hides_the_object(tmp_path):
     ep = Episode({"s": frames}, np.repeat(np.eye(4)[None], T, 0), np.full(T, 0.08), np.zeros((T, 7), np.float32))
     stage = {"T_world_obj": np.repeat(np.eye(4)[None], T, 0), "grasp_events": [],
              "mask": {"s": obj.astype(np.uint8) * 255}, "front": {"s": np.zeros((T, H, W), np.uint8)},
-             "gain": {"s": np.ones(T, np.float32)}, "depth": {"s": np.where(obj, 1.3, 0).astype(np.float16)}}
+             "gain": {"s": np.ones(T, np.float32)}, "depth": {"s": np.where(obj, 1.3, 0).astype(np.float16)},
+             "render_err": {"s": np.full((T, H, W), 255, np.uint8)}}
     scene_rgb = np.where(wall[..., None], np.array([92, 58, 30], np.uint8), np.uint8(180)).astype(np.uint8)
     scene = {"s": (scene_rgb, np.where(wall, 1.1, 1.5).astype(np.float32))}
     occ = {"s": (frames[0], np.zeros((H, W), bool))}  # no plate: nothing else moves

@@ -20,9 +20,9 @@ import torch
 import nerfaug
 from nerfaug.augment import erase_stages as S
 from nerfaug.augment import model_info
-from nerfaug.augment.erase_cache import (FORMAT, META, SCENE, VERSION, EraseCache, EraseCacheError, clear_cache_dir, events_from_json, events_to_json,
-                                         read_episode, read_scene, stage_file, write_json,
-                                         write_scene)
+from nerfaug.augment.erase_cache import (FORMAT, META, SCENE, VERSION, EraseCache, EraseCacheError, clear_cache_dir,
+                                         events_from_json, events_to_json, read_episode, read_scene, stage_file,
+                                         write_json, write_scene)
 from nerfaug.augment.erase_config import EraseConfig
 from nerfaug.augment.erase_jobs import fill_job, masks_job, run_jobs
 from nerfaug.data.atomic import atomic_write
@@ -160,7 +160,7 @@ def _save_stage(path: Path, st: dict) -> None:
     arrays = {"T_world_obj": st["T_world_obj"], "grasp_events_json": np.array(json.dumps(events_to_json(st["grasp_events"])))}
     for cam, m in st["mask"].items():
         arrays[f"mask/{cam}"], arrays[f"front/{cam}"], arrays[f"gain/{cam}"] = m, st["front"][cam], st["gain"][cam]
-        arrays[f"depth/{cam}"] = st["depth"][cam]
+        arrays[f"depth/{cam}"], arrays[f"render_err/{cam}"] = st["depth"][cam], st["render_err"][cam]
     for cam, m in st.get("robot", {}).items():
         arrays[f"robot/{cam}"], arrays[f"robot_depth/{cam}"] = m, st["robot_depth"][cam]
         arrays[f"robot_behind/{cam}"] = st["robot_behind"][cam]
@@ -176,6 +176,7 @@ def _unpack_stage(d: dict, meta) -> dict:
             "front": {c.name: d[f"front/{c.name}"] for c in meta.cameras},
             "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras},
             "depth": {c.name: d[f"depth/{c.name}"] for c in meta.cameras},
+            "render_err": {c.name: d[f"render_err/{c.name}"] for c in meta.cameras},
             **{g: {c.name: d[f"{g}/{c.name}"] for c in meta.cameras if f"{g}/{c.name}" in d}
                for g in ("robot", "robot_depth", "robot_behind")}}
 
@@ -208,7 +209,8 @@ def _run(cfg: EraseConfig, progress) -> dict:
     reader = DatasetReader(cfg.dataset)
     meta = reader.meta
     model, prompts, sam, robot, hashes = _check_inputs(reader, cfg)
-    key_inputs = {"dataset_hash": reader.hash(), **hashes, "config": cfg.key_dict(), "code_version": nerfaug.__version__, "cache_version": VERSION}
+    key_inputs = {"dataset_hash": reader.hash(), **hashes, "config": cfg.key_dict(), "code_version": nerfaug.__version__,
+                  "cache_version": VERSION}
     key = hashlib.sha256(json.dumps(key_inputs, sort_keys=True).encode()).hexdigest()
     inputs = {k: v for k, v in key_inputs.items() if k != "config"}
     stage_keys = {stage: hashlib.sha256(json.dumps({**inputs, "config": d}, sort_keys=True).encode()).hexdigest()

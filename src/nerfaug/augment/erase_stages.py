@@ -23,9 +23,12 @@ from nerfaug.inpaint.plate import estimate_plate
 from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
 from nerfaug.segment.fingers import finger_layers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
-from nerfaug.segment.object_masks import behind_scene, masks_from_model
+from nerfaug.segment.object_masks import behind_scene, masks_from_model, shows_plate
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
 from nerfaug.segment.refine import _disk, feather
+
+
+_RING_PX = 3  # harmonise's ring around the hole
 
 
 def held_mask(events, T: int) -> np.ndarray:
@@ -42,7 +45,7 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
     object: `front_of_object`, never-grasped objects only),
     "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model),
     "depth": {cam: float16 [T, H, W]} (the original's rendered z-depth on its silhouette, metres; 0 off it and
-    without its model),
+    without its model), "render_err": {cam: uint8 [T, H, W]} (`ModelMasks.render_err`; 255 without the model),
     "robot": {cam: uint8 {0, 255}}, "robot_depth": {cam: float16 metres}, "robot_behind": {cam: uint8 [T, H, W, 3]}
     (with `robot`, {cam: GripperRenderer}: the gripper's pixels in front of the object (`in_front`; all of them
     without the object's model), their z-depth, and its rendered colour where the object hid it (0 elsewhere:
@@ -51,7 +54,8 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
-    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "depth": {}, "robot": {},
+    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "depth": {}, "render_err": {},
+           "robot": {},
            "robot_depth": {}, "robot_behind": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
@@ -62,16 +66,16 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
                                                            colour=cfg.restore_fingers, whole=True)
             occ = whole.astype(np.uint8) * 255
         if model is not None:
-            m, front, gain, occ, depth = masks_from_model(model, intr, frames, T_oc, held, radius_m,
+            m, front, gain, occ, depth, render_err = masks_from_model(model, intr, frames, T_oc, held, radius_m,
                                                           cfg.mask_options(), occluders=occ, device=cfg.device,
                                                           occluder_depth=occ_depth)
         else:
             gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
                               f"{where}, camera {cam.name!r}")
-            front, depth = np.zeros(m.shape, np.uint8), np.zeros(m.shape, np.float32)
+            front, depth, render_err = np.zeros(m.shape, np.uint8), np.zeros(m.shape, np.float32), np.full(m.shape, 255, np.uint8)
         out["mask"][cam.name], out["front"][cam.name], out["gain"][cam.name] = m, front, gain
-        out["depth"][cam.name] = depth.astype(np.float16)
+        out["depth"][cam.name], out["render_err"][cam.name] = depth.astype(np.float16), render_err
         if occ is not None:
             out["robot"][cam.name] = occ
             out["robot_depth"][cam.name] = np.where(occ > 0, occ_depth, 0).astype(np.float16)
@@ -219,26 +223,25 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0
         occ = np.where(front, 255, occ).astype(np.uint8)
-        by_scene = np.zeros(front.shape, bool)
-        if scene is not None and cam.name in scene and "depth" in stage:
-            by_scene = behind_scene(frames, stage["depth"][cam.name], *scene[cam.name], cfg.scene_margin_m,
-                                  cfg.scene_threshold) & (stage["mask"][cam.name] > 0) & (occ == 0)
-            occ[by_scene] = 255
-        mask = np.where(occ > 0, 0, stage["mask"][cam.name]).astype(np.uint8)
+        not_obj, by_scene, scene_z = _hidden_by_scene(cam, frames, stage, occluders, scene, cfg)
+        by_scene &= (stage["mask"][cam.name] > 0) & (occ == 0)
+        occ[by_scene] = 255
+        mask = np.where((occ > 0) | not_obj, 0, stage["mask"][cam.name]).astype(np.uint8)
         k = _disk(cfg.fill_grow_px) if cfg.fill_grow_px > 0 else np.ones((1, 1), np.uint8)
         region = np.stack([cv2.dilate((m > 127).astype(np.uint8), k) for m in mask]) & (occ == 0)
         w = feather(region).astype(np.float32) / 255.0
         w[occ > 0] = 0.0
         if cfg.fill == "nerf":
-            hole = w > 0
-            ring = np.stack([cv2.dilate(h.astype(np.uint8), _disk(4)) > 0 for h in hole])
-            fill = render_background(bg, cam.intrinsics, poses[cam.name], ring, unit_rays_cam(cam.intrinsics), cfg.device)
+            hole, known = w > 0, (mask == 0) & (occ == 0)
+            need = hole  # and, to harmonise, the known ring harmonise measures the frame's shading on
+            if cfg.harmonise:
+                need = hole | (np.stack([cv2.dilate(h.astype(np.uint8), _disk(_RING_PX)) > 0 for h in hole]) & known)
+            fill = render_background(bg, cam.intrinsics, poses[cam.name], need, unit_rays_cam(cam.intrinsics), cfg.device)
             if cam.mount == "static" and cfg.static_plate:
                 plate, valid = occluders[cam.name]
                 fill = np.where(valid[None, ..., None], plate[None], fill)
             if cfg.harmonise:
-                known = (mask == 0) & (occ == 0)
-                fill = np.stack([harmonise(f, r, h, k) for f, r, h, k in zip(frames, fill, hole, known)])
+                fill = np.stack([harmonise(f, r, h, k, _RING_PX) for f, r, h, k in zip(frames, fill, hole, known)])
         else:
             fill = np.stack([fill_opencv(f, m, cfg.fill) for f, m in zip(frames, (w > 0).astype(np.uint8))])
         depth = np.zeros(frames.shape[:3], np.float32)
@@ -252,13 +255,37 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
                                                    cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
         if by_scene.any():
-            depth = np.where(by_scene, scene[cam.name][1][None], depth)
+            depth = np.where(by_scene, scene_z, depth)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask
         entry["mask_gripper"][cam.name] = occ.astype(np.uint8)
         entry["depth_gripper"][cam.name] = np.where((occ > 0) & ~front, depth, 0.0).astype(np.float16)
     return entry
+
+
+def _hidden_by_scene(cam, frames, stage: dict, occluders: dict, scene: dict | None, cfg):
+    """Static cameras with --scene-occlusion -> (not object, hidden by the still scene, the hidden pixels' occluder
+    depth), bool, bool, float32 [T, H, W]. Not object: the frame shows the background plate (`shows_plate`: GrabCut
+    spill, a shadow edge, what hides the object). Hidden: those of them inside the original's silhouette (eroded
+    a pixel: its rim is pose error as often as occlusion), stored at the original's own depth (something is in
+    front of it), and where the background NeRF's surface is nearer (`behind_scene`; its depth). The plate
+    catches what the NeRF learned too flat (the lab's chest walls); the NeRF, what never moved off the plate."""
+    shape = frames.shape[:3]
+    if not (cfg.scene_occlusion and cam.mount == "static" and "depth" in stage):
+        return np.zeros(shape, bool), np.zeros(shape, bool), np.zeros(shape, np.float32)
+    obj_z = stage["depth"][cam.name].astype(np.float32)
+    plate, valid = occluders[cam.name]
+    seen = shows_plate(frames, stage["render_err"][cam.name], plate, valid, cfg.plate_threshold)
+    k3 = np.ones((3, 3), np.uint8)
+    hid = seen & np.stack([cv2.erode((z > 0).astype(np.uint8), k3) > 0 for z in obj_z]).reshape(shape)
+    z = np.where(hid, np.maximum(obj_z - 1e-3, 1e-4), 0.0).astype(np.float32)
+    if scene is not None and cam.name in scene:
+        rgb, s_z = scene[cam.name]
+        near = behind_scene(frames, obj_z, rgb, s_z, cfg.scene_margin_m, cfg.scene_threshold)
+        z = np.where(near, s_z[None], z)
+        hid |= near
+    return seen, hid, z
 
 
 def occluders_to_arrays(occluders: dict) -> dict[str, np.ndarray]:

@@ -24,6 +24,17 @@ def harmonise(frame: np.ndarray, render: np.ndarray, region: np.ndarray, ring_va
     ring = (cv2.dilate(region.astype(np.uint8), _disk(ring_px)) > 0) & ~region & ring_valid
     if ring.sum() < 4:
         return render
+    # Only the hole's neighbourhood: fast marching costs by the unknown pixels, and far ones do not reach the hole.
+    ys, xs = np.nonzero(region)
+    m = 2 * ring_px + 4
+    y0, y1, x0, x1 = max(ys.min() - m, 0), ys.max() + 1 + m, max(xs.min() - m, 0), xs.max() + 1 + m
+    out = render.copy()
+    out[y0:y1, x0:x1] = _harmonise_crop(frame[y0:y1, x0:x1], render[y0:y1, x0:x1], region[y0:y1, x0:x1],
+                                        ring[y0:y1, x0:x1], ring_px, max_gain)
+    return out
+
+
+def _harmonise_crop(frame, render, region, ring, ring_px, max_gain):
     eps = 4.0
     lim = float(np.log(max_gain))
     log_r = np.log(frame.astype(np.float32) + eps) - np.log(render.astype(np.float32) + eps)

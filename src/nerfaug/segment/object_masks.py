@@ -164,12 +164,24 @@ def behind_scene(frames: np.ndarray, obj_depth: np.ndarray, scene_rgb: np.ndarra
     return near & same
 
 
+def shows_plate(frames: np.ndarray, render_err: np.ndarray, plate: np.ndarray, valid: np.ndarray,
+                threshold: float) -> np.ndarray:
+    """Where a static camera sees its background plate rather than the object's render -> bool [T, H, W]: the
+    plate valid, the frame within threshold (of 1.0, every channel) of it and clearly nearer it than the render's
+    colour (render_err, the frame's largest channel difference from the render, 255 off the silhouette: above twice
+    the plate's difference plus 5 %, so that an object coloured like what is behind it stays object).
+    frames uint8 [T, H, W, 3], render_err uint8 [T, H, W], plate uint8 [H, W, 3], valid bool [H, W]."""
+    plate_err = np.abs(frames.astype(np.int16) - plate[None].astype(np.int16)).max(-1)
+    return valid[None] & (plate_err <= threshold * 255) & (render_err.astype(np.int16) > 2 * plate_err + 13)
+
+
 class ModelMasks(NamedTuple):
     mask: np.ndarray  # soft mask uint8 [T, H, W] of the object's visible pixels
     front: np.ndarray  # uint8 [T, H, W] {0, 1}: `front_of_object` (zeros when opts.front_min_px is 0)
     gain: np.ndarray  # exposure gain float32 [T] (`exposure_gain`)
     occluders: np.ndarray | None  # kept in front, uint8 {0, 255} (`in_front` with occluder_depth; None without)
     depth: np.ndarray  # the render's z-depth float32 [T, H, W] in metres on its silhouette (alpha >= 0.5), 0 off it
+    render_err: np.ndarray  # uint8 [T, H, W]: on the silhouette the frame's largest channel difference from the render
 
 
 def masks_from_model(
@@ -212,4 +224,5 @@ def masks_from_model(
         if occ is not None:
             out[t][occ > 0] = 0
     depth = np.where((alpha >= 0.5) & np.isfinite(depth), depth, 0.0).astype(np.float32)
-    return ModelMasks(out, front, exposure_gain(frames, rgb, alpha), given, depth)
+    render_err = np.where(alpha >= 0.5, diff, 255).astype(np.uint8)
+    return ModelMasks(out, front, exposure_gain(frames, rgb, alpha), given, depth, render_err)
