@@ -105,8 +105,8 @@ def demos(tmp_path, monkeypatch):
 
 def _cfg(demos, model, out, **kw):
     kw.setdefault("fill", "telea")
-    return EraseConfig(workers=1, dataset=demos, out=out, original=model, bg_iters=30, bg_rays=256, bg_frame_stride=1, threads=2,
-                       **kw)
+    return EraseConfig(workers=1, dataset=demos, out=out, original=model, bg_iters=30, bg_rays=256, bg_frame_stride=1,
+                       threads=2, **kw)
 
 
 def _no_temp_files(root: Path) -> bool:
@@ -291,7 +291,8 @@ def test_prompt_path_end_to_end(demos, tmp_path):
 
 def test_roi_prompt_through_the_pose_chain(demos, tmp_path):
     root, _, truth = demos
-    cfg = EraseConfig(workers=1, dataset=root, out=tmp_path / "c", roi_min=(-HALF, -HALF, 0.0), roi_max=(HALF, HALF, HEIGHT),
+    cfg = EraseConfig(workers=1, dataset=root, out=tmp_path / "c", roi_min=(-HALF, -HALF, 0.0),
+                      roi_max=(HALF, HALF, HEIGHT),
                       fill="telea")
     run_erase(cfg)
     e = EraseCache(tmp_path / "c").load(1)
@@ -301,7 +302,8 @@ def test_roi_prompt_through_the_pose_chain(demos, tmp_path):
         EraseConfig(workers=1, dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0))
     for bad in (0.2, float("nan")):  # millimetres meant, metres given; or no number
         with pytest.raises(ValueError, match="finger-plane-offset-m"):
-            EraseConfig(workers=1, dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0), roi_max=(1, 1, 1), finger_plane_offset_m=bad)
+            EraseConfig(workers=1, dataset=root, out=tmp_path / "d", roi_min=(0, 0, 0), roi_max=(1, 1, 1),
+                        finger_plane_offset_m=bad)
 
 
 def _static_episode(seed: int, T: int = 10):

@@ -54,9 +54,8 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
-    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "depth": {}, "render_err": {},
-           "robot": {},
-           "robot_depth": {}, "robot_behind": {}}
+    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "depth": {},
+           "render_err": {}, "robot": {}, "robot_depth": {}, "robot_behind": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
         T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
@@ -66,14 +65,15 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
                                                            colour=cfg.restore_fingers, whole=True)
             occ = whole.astype(np.uint8) * 255
         if model is not None:
-            m, front, gain, occ, depth, render_err = masks_from_model(model, intr, frames, T_oc, held, radius_m,
-                                                          cfg.mask_options(), occluders=occ, device=cfg.device,
-                                                          occluder_depth=occ_depth)
+            m, front, gain, occ, depth, render_err = masks_from_model(
+                model, intr, frames, T_oc, held, radius_m, cfg.mask_options(), occluders=occ, device=cfg.device,
+                occluder_depth=occ_depth)
         else:
             gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
                               f"{where}, camera {cam.name!r}")
-            front, depth, render_err = np.zeros(m.shape, np.uint8), np.zeros(m.shape, np.float32), np.full(m.shape, 255, np.uint8)
+            front, depth = np.zeros(m.shape, np.uint8), np.zeros(m.shape, np.float32)
+            render_err = np.full(m.shape, 255, np.uint8)
         out["mask"][cam.name], out["front"][cam.name], out["gain"][cam.name] = m, front, gain
         out["depth"][cam.name], out["render_err"][cam.name] = depth.astype(np.float16), render_err
         if occ is not None:
@@ -173,7 +173,8 @@ def scene_layers(meta, bg: BackgroundModel, device: str, chunk: int = 1 << 13) -
         T = np.asarray(cam.T_world_cam, np.float32)
         d = torch.from_numpy(d_cam.reshape(-1, 3) @ T[:3, :3].T)
         o = torch.from_numpy(T[:3, 3]).expand(len(d), 3)
-        parts = [render_surface(bg, o[s:s + chunk].to(device), d[s:s + chunk].to(device)) for s in range(0, len(d), chunk)]
+        parts = [render_surface(bg, o[s:s + chunk].to(device), d[s:s + chunk].to(device))
+                 for s in range(0, len(d), chunk)]
         rgb = torch.cat([p[0].cpu() for p in parts]).clamp(0, 1).numpy()
         t = torch.cat([p[1].cpu() for p in parts]).numpy()
         H, W = cam.intrinsics.height, cam.intrinsics.width
@@ -209,8 +210,8 @@ def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region
 def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg,
                   scene: dict | None = None) -> dict:
     """-> the cache entry of one episode: object_free, mask_object, mask_gripper (everything in front of the object:
-    fingers or robot, the stage's `front` pixels, and with `scene` (`scene_layers`) the static scene where it hides
-    the object: `behind_scene`), depth_gripper (z-depth in metres of the visible fingers, of the whole gripper
+    fingers or robot, the stage's `front` pixels, and in static cameras the still scene where it hides the object:
+    `_hidden_by_scene`, with `scene` from `scene_layers`), depth_gripper (z-depth in metres of the visible fingers, of the whole gripper
     when rendered from its MJCF, of the scene's surface; 0 where not known: always in front), exposure_gain per
     camera, pose chain."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
@@ -236,7 +237,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
             need = hole  # and, to harmonise, the known ring harmonise measures the frame's shading on
             if cfg.harmonise:
                 need = hole | (np.stack([cv2.dilate(h.astype(np.uint8), _disk(_RING_PX)) > 0 for h in hole]) & known)
-            fill = render_background(bg, cam.intrinsics, poses[cam.name], need, unit_rays_cam(cam.intrinsics), cfg.device)
+            fill = render_background(bg, cam.intrinsics, poses[cam.name], need, unit_rays_cam(cam.intrinsics),
+                                     cfg.device)
             if cam.mount == "static" and cfg.static_plate:
                 plate, valid = occluders[cam.name]
                 fill = np.where(valid[None, ..., None], plate[None], fill)
