@@ -143,8 +143,8 @@ class EraseConfig:
     """Torch threads for a GPU run's CPU side (0: all cores). On the CPU the NeRF work runs on one thread with
     denormals flushed: measured 50x faster than two threads that compute on denormal floats."""
     workers: int = 0
-    """Processes computing episodes at once in the per-episode steps (masks, fill); 0: one per core. The result
-    does not depend on it."""
+    """Processes computing episodes at once in the per-episode steps (masks, fill); 0: one per core, at most 8.
+    The result does not depend on it."""
     seed: int = 0
     """Seed of the background NeRF and of frame subsampling."""
     rebuild: bool = False

@@ -79,10 +79,10 @@ def fill_job(i: int) -> int:
 
 def run_jobs(job, todo: list[int], cfg, state: dict, on_done) -> list:
     """job(i) for every episode in todo: inline on this process's `state` with one worker (or one episode), else in
-    cfg.workers spawned processes (0: one per core) that load their own state. on_done(i, result) after each."""
+    cfg.workers spawned processes (0: one per core, at most 8) that load their own state. on_done(i, result) after each."""
     from nerfaug.workers import spawn_pool
 
-    workers = cfg.workers or os.cpu_count() or 1
+    workers = cfg.workers or min(os.cpu_count() or 1, 8)
     workers = min(workers, len(todo))
     results = []
     if workers <= 1:
