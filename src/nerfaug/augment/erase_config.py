@@ -129,7 +129,7 @@ class EraseConfig:
     scene_threshold: float = 0.1
     """Largest per-channel difference (of 1.0) between the frame and the background NeRF's render for a hidden
     pixel."""
-    plate_threshold: float = 0.04
+    plate_threshold: float = 0.025
     """Largest per-channel difference (of 1.0) between the frame and a static camera's background plate for a pixel
     of the original's mask that shows the plate (`segment.object_masks.shows_plate`)."""
     static_plate: bool = False

@@ -169,10 +169,10 @@ def shows_plate(frames: np.ndarray, render_err: np.ndarray, plate: np.ndarray, v
     """Where a static camera sees its background plate rather than the object's render -> bool [T, H, W]: the
     plate valid, the frame within threshold (of 1.0, every channel) of it and clearly nearer it than the render's
     colour (render_err, the frame's largest channel difference from the render, 255 off the silhouette: above twice
-    the plate's difference plus 5 %, so that an object coloured like what is behind it stays object).
+    the plate's difference plus 8 %, so that an object coloured like what is behind it stays object).
     frames uint8 [T, H, W, 3], render_err uint8 [T, H, W], plate uint8 [H, W, 3], valid bool [H, W]."""
     plate_err = np.abs(frames.astype(np.int16) - plate[None].astype(np.int16)).max(-1)
-    return valid[None] & (plate_err <= threshold * 255) & (render_err.astype(np.int16) > 2 * plate_err + 13)
+    return valid[None] & (plate_err <= threshold * 255) & (render_err.astype(np.int16) > 2 * plate_err + 20)
 
 
 class ModelMasks(NamedTuple):
