@@ -82,21 +82,3 @@ def test_background_field_learns_a_tiny_scene_and_round_trips(tmp_path):
     m.save(tmp_path / "bg")
     m2 = BackgroundModel.load(tmp_path / "bg")
     np.testing.assert_array_equal(_render_model(m2, intr, T_te[:1]), _render_model(m, intr, T_te[:1]))
-
-
-def test_render_surface_finds_the_floor_and_a_dense_volume_by_hand():
-    from nerfaug.inpaint.background import render_surface
-
-    m = BackgroundModel(torch.tensor([-1.0, -1, 0]), torch.tensor([1.0, 1, 0.5]), FieldSpec(resolutions=(8,)))
-    o = torch.tensor([[0.0, 0, 1.0], [0.0, 0, 1.0], [0.3, 0.2, 2.0]])
-    d = torch.tensor([[0.0, 0, -1.0], [0.0, 0, 1.0], [0.0, 0.28, -0.96]])
-    with torch.no_grad():
-        m.field.mlp[-1].bias[0] = -30.0  # empty: the floor z = 0, met at t = 1 (straight down) and 2 / 0.96
-    rgb, t = render_surface(m, o, d, 16)
-    torch.testing.assert_close(t[[0, 2]], torch.tensor([1.0, 2 / 0.96]))
-    assert torch.isinf(t[1])  # looking up: nothing
-    torch.testing.assert_close(rgb, render_rays_fast(m, o, d, 16), atol=1e-5, rtol=0)
-    with torch.no_grad():
-        m.field.mlp[-1].bias[0] = 8.0  # dense everywhere: opaque at the first sample, half a step into the box
-    _, t = render_surface(m, o[:1], d[:1], 16)
-    torch.testing.assert_close(t, torch.tensor([0.5 + 0.5 * 0.5 / 16]))

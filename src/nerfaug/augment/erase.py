@@ -20,9 +20,8 @@ import torch
 import nerfaug
 from nerfaug.augment import erase_stages as S
 from nerfaug.augment import model_info
-from nerfaug.augment.erase_cache import (FORMAT, META, SCENE, VERSION, EraseCache, EraseCacheError, clear_cache_dir,
-                                         events_from_json, events_to_json, read_episode, read_scene, stage_file,
-                                         write_json, write_scene)
+from nerfaug.augment.erase_cache import (FORMAT, META, VERSION, EraseCache, EraseCacheError, clear_cache_dir,
+                                         events_from_json, events_to_json, read_episode, stage_file, write_json)
 from nerfaug.augment.erase_config import EraseConfig
 from nerfaug.augment.erase_jobs import fill_job, masks_job, run_jobs
 from nerfaug.data.atomic import atomic_write
@@ -115,7 +114,7 @@ def _one_prompt(v: dict, path, k):
         raise ValueError(f"prompts file {path}: episode {k!r}: {e}") from None
 
 
-_STAGE_FILES = {"masks": ("stage_masks",), "occluders": ("gripper.npz",), "background": ("background", SCENE),
+_STAGE_FILES = {"masks": ("stage_masks",), "occluders": ("gripper.npz",), "background": ("background",),
                 "final": ("episodes",)}
 
 
@@ -273,13 +272,12 @@ def _run(cfg: EraseConfig, progress) -> dict:
         del samples
     else:
         tick(len(reader))
-    scene = scene_layers(root, meta, bg, cfg)
     tick(2, "filling")
     # 4. final masks and object-free frames per episode
     t0 = time.perf_counter()
     todo = [i for i in reader.indices if not _episode_ok(root, i, meta)]
     tick(len(reader) - len(todo))
-    state.update(occluders=occluders, bg=bg, scene=scene)
+    state.update(occluders=occluders, bg=bg)
     frames = sum(run_jobs(fill_job, todo, cfg, state, lambda i, _: tick(1, f"filling, episode {i}")))
     if frames:
         timings["fill_s"] = time.perf_counter() - t0
@@ -298,18 +296,6 @@ def _episode_ok(root: Path, i: int, meta) -> bool:
         return True
     except EraseCacheError:
         return False
-
-
-def scene_layers(root: Path, meta, bg, cfg) -> dict | None:
-    """The static cameras' scene (`erase_stages.scene_layers`) from the cache, made and saved when missing; None
-    without --scene-occlusion, a background NeRF or a static camera."""
-    if not (cfg.scene_occlusion and bg is not None and any(c.mount == "static" for c in meta.cameras)):
-        return None
-    scene = read_scene(root)
-    if scene is None:
-        scene = S.scene_layers(meta, bg, cfg.device)
-        write_scene(root, scene)
-    return scene
 
 
 def _read_json(path: Path) -> dict | None:

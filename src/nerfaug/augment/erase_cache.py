@@ -32,30 +32,9 @@ from nerfaug.geometry.pose_chain import GraspEvent
 FORMAT = "nerfaug-erase-cache"
 VERSION = 6  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper;
 # 5: stage masks hold `front` (pixels in front of a never-grasped object), mask_gripper includes them;
-# 6: stage masks hold the original's rendered depth; scene.npz (static cameras' scene), hidden object pixels occluders
+# 6: stage masks hold the original's rendered depth and render error; static cameras' hidden pixels are occluders
 META = "erase.json"
-SCENE = "scene.npz"  # static cameras' view of the background model (`erase_stages.scene_layers`)
-_OURS = (META, "stage_masks", "gripper.npz", "background", SCENE, "episodes")
-
-
-def read_scene(root: Path) -> dict | None:
-    """{static camera: (rgb uint8 [H, W, 3], z float32 [H, W])} from root/scene.npz; None when it is missing or
-    unreadable (made again by `nerfaug erase`)."""
-    try:
-        with np.load(Path(root) / SCENE, allow_pickle=False) as z:
-            cams = sorted({k.split("/", 1)[1] for k in z.files})
-            return {c: (z[f"rgb/{c}"], z[f"z/{c}"]) for c in cams}
-    except (OSError, KeyError, ValueError, EOFError):
-        return None
-
-
-def write_scene(root: Path, scene: dict) -> None:
-    arrays = {f"{k}/{cam}": v for cam, (rgb, z) in scene.items() for k, v in (("rgb", rgb), ("z", z))}
-
-    def write(tmp: Path) -> None:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-    atomic_write(Path(root) / SCENE, write)
+_OURS = (META, "stage_masks", "gripper.npz", "background", "episodes")
 
 
 class EraseCacheError(ValueError):
@@ -183,10 +162,6 @@ class EraseCache:
             raise EraseCacheError(f"{self.root}: episode {i} is not in the erase cache (it has {len(self)} episodes: "
                                   f"{self.indices[:5]}{'...' if len(self) > 5 else ''})")
         return read_episode(self.root, i, self.cameras)
-
-    def scene(self) -> dict | None:
-        """The static cameras' scene (`read_scene`), when erase used one (--scene-occlusion, background NeRF)."""
-        return read_scene(self.root) if self.meta["key_inputs"]["config"].get("scene_occlusion") else None
 
     def check_matches(self, dataset_reader) -> None:
         """Refuse (EraseCacheError) a cache made from other demonstrations than `dataset_reader`'s."""

@@ -119,16 +119,11 @@ class EraseConfig:
     harmonise: bool = True
     """Carry the frame's shading at the hole's border (a moving shadow, exposure) into the rendered fill."""
     scene_occlusion: bool = True
-    """Static cameras: pixels of the original's mask that show the background plate are not the object (GrabCut
-    spill, a shadow edge), and those of its silhouette that the still scene hides (the plate seen there, or the
-    background NeRF's surface nearer than the render by --scene-margin-m: a bottle's lower half behind a chest's
-    wall, a can's base behind the pot's rim) are occluders, kept in every frame and stored with their depth, so
-    augment draws the novel object behind them too (`erase_stages._hidden_by_scene`)."""
-    scene_margin_m: float = 0.03
-    """How much nearer than the object the scene's surface must be to hide it (metres)."""
-    scene_threshold: float = 0.1
-    """Largest per-channel difference (of 1.0) between the frame and the background NeRF's render for a hidden
-    pixel."""
+    """Static cameras: pixels of the original's mask that show the background plate (the still scene, as seen when
+    nothing covers it) are not the object (GrabCut spill), and those inside its rendered silhouette are the still
+    scene hiding it (a bottle's lower half behind a chest's wall, a can's base behind a pot's rim): occluders, kept
+    in every frame and stored with the original's depth, so augment draws the novel object behind them too
+    (`erase_stages._hidden_by_scene`)."""
     plate_threshold: float = 0.025
     """Largest per-channel difference (of 1.0) between the frame and a static camera's background plate for a pixel
     of the original's mask that shows the plate (`segment.object_masks.shows_plate`)."""
@@ -166,9 +161,8 @@ class EraseConfig:
         if min(self.fill_grow_px, self.threads, self.front_min_px, self.workers) < 0 or self.bg_frame_stride < 1:
             raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0, --front-min-px >= 0, "
                              "--workers >= 0 are required")
-        if not (self.scene_margin_m >= 0 and 0 < self.scene_threshold <= 1 and 0 < self.plate_threshold <= 1):
-            raise ValueError(f"erase: --scene-margin-m >= 0, --scene-threshold and --plate-threshold in (0, 1] are "
-                             f"required, got {self.scene_margin_m}, {self.scene_threshold}, {self.plate_threshold}")
+        if not 0 < self.plate_threshold <= 1:
+            raise ValueError(f"erase: --plate-threshold must be in (0, 1], got {self.plate_threshold}")
         if not (self.bg_height_m > 0 and self.bg_max_extent_m > 0):
             raise ValueError("erase: --bg-height-m and --bg-max-extent-m must be > 0")
         if not abs(self.finger_plane_offset_m) <= 0.05:  # also refuses nan

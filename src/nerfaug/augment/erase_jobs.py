@@ -21,7 +21,7 @@ _W: dict = {}  # this process's state: see load_state
 
 def load_state(cfg, with_fill: bool) -> dict:
     """What the jobs need, loaded from cfg (a worker process's own copy); with_fill adds the task models."""
-    from nerfaug.augment.erase import _check_inputs, _load_task_models, _radius, scene_layers
+    from nerfaug.augment.erase import _check_inputs, _load_task_models, _radius
     from nerfaug.data.episodes import DatasetReader
 
     reader = DatasetReader(cfg.dataset)
@@ -33,7 +33,6 @@ def load_state(cfg, with_fill: bool) -> dict:
 
         root = Path(cfg.out)
         state["occluders"], state["bg"] = _load_task_models(root / "gripper.npz", root / "background", reader.meta, cfg)
-        state["scene"] = scene_layers(root, reader.meta, state["bg"], cfg)
     return state
 
 
@@ -73,7 +72,7 @@ def fill_job(i: int) -> int:
     meta = w["reader"].meta
     st = _stage_ok(stage_file(w["cfg"].out, i))
     st = _masks(ep, i) if st is None else _unpack_stage(st, meta)  # deleted or corrupted since step 1
-    write_episode(w["cfg"].out, i, S.erase_episode(meta, ep, st, w["occluders"], w["bg"], w["cfg"], w["scene"]))
+    write_episode(w["cfg"].out, i, S.erase_episode(meta, ep, st, w["occluders"], w["bg"], w["cfg"]))
     return ep.num_steps
 
 

@@ -16,14 +16,14 @@ import torch
 
 from nerfaug.augment import trajectory
 from nerfaug.geometry.pose_chain import T_obj_cam as chain_T_obj_cam
-from nerfaug.inpaint.background import BackgroundModel, auto_box, render_rays_fast, render_surface
+from nerfaug.inpaint.background import BackgroundModel, auto_box, render_rays_fast
 from nerfaug.inpaint.harmonise import harmonise
 from nerfaug.inpaint.opencv_fill import fill_opencv
 from nerfaug.inpaint.plate import estimate_plate
 from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
 from nerfaug.segment.fingers import finger_layers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
-from nerfaug.segment.object_masks import behind_scene, masks_from_model, shows_plate
+from nerfaug.segment.object_masks import masks_from_model, shows_plate
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
 from nerfaug.segment.refine import _disk, feather
 
@@ -162,27 +162,6 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
     return train_background(RaySet(groups), lo, hi, cfg.background_options(), cfg.device, progress)
 
 
-def scene_layers(meta, bg: BackgroundModel, device: str, chunk: int = 1 << 13) -> dict:
-    """Each static camera's view of the background model, rendered once (its pose is fixed) -> {camera: (rgb uint8
-    [H, W, 3], z float32 [H, W]: camera z-depth in metres of the scene's first surface, inf where there is none)}."""
-    out = {}
-    for cam in meta.cameras:
-        if cam.mount != "static":
-            continue
-        d_cam = unit_rays_cam(cam.intrinsics)
-        T = np.asarray(cam.T_world_cam, np.float32)
-        d = torch.from_numpy(d_cam.reshape(-1, 3) @ T[:3, :3].T)
-        o = torch.from_numpy(T[:3, 3]).expand(len(d), 3)
-        parts = [render_surface(bg, o[s:s + chunk].to(device), d[s:s + chunk].to(device))
-                 for s in range(0, len(d), chunk)]
-        rgb = torch.cat([p[0].cpu() for p in parts]).clamp(0, 1).numpy()
-        t = torch.cat([p[1].cpu() for p in parts]).numpy()
-        H, W = cam.intrinsics.height, cam.intrinsics.width
-        out[cam.name] = ((rgb * 255 + 0.5).astype(np.uint8).reshape(H, W, 3),
-                         (t * d_cam.reshape(-1, 3)[:, 2]).astype(np.float32).reshape(H, W))
-    return out
-
-
 def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
                device: str, chunk: int = 1 << 15) -> np.ndarray:
     """Render the background model at the region's pixels of every frame -> uint8 [T, H, W, 3] (0 elsewhere).
@@ -207,12 +186,11 @@ def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region
     return out
 
 
-def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg,
-                  scene: dict | None = None) -> dict:
+def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
     """-> the cache entry of one episode: object_free, mask_object, mask_gripper (everything in front of the object:
     fingers or robot, the stage's `front` pixels, and in static cameras the still scene where it hides the object:
-    `_hidden_by_scene`, with `scene` from `scene_layers`), depth_gripper (z-depth in metres of the visible fingers, of the whole gripper
-    when rendered from its MJCF, of the scene's surface; 0 where not known: always in front), exposure_gain per
+    `_hidden_by_scene`), depth_gripper (z-depth in metres of the visible fingers, of the whole gripper when rendered
+    from its MJCF, of the object where the scene hides it; 0 where not known: always in front), exposure_gain per
     camera, pose chain."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
@@ -224,7 +202,7 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0
         occ = np.where(front, 255, occ).astype(np.uint8)
-        not_obj, by_scene, scene_z = _hidden_by_scene(cam, frames, stage, occluders, scene, cfg)
+        not_obj, by_scene, scene_z = _hidden_by_scene(cam, frames, stage, occluders, cfg)
         by_scene &= (stage["mask"][cam.name] > 0) & (occ == 0)
         occ[by_scene] = 255
         mask = np.where((occ > 0) | not_obj, 0, stage["mask"][cam.name]).astype(np.uint8)
@@ -266,13 +244,12 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
     return entry
 
 
-def _hidden_by_scene(cam, frames, stage: dict, occluders: dict, scene: dict | None, cfg):
+def _hidden_by_scene(cam, frames, stage: dict, occluders: dict, cfg):
     """Static cameras with --scene-occlusion -> (not object, hidden by the still scene, the hidden pixels' occluder
     depth), bool, bool, float32 [T, H, W]. Not object: the frame shows the background plate (`shows_plate`: GrabCut
     spill, a shadow edge, what hides the object). Hidden: those of them inside the original's silhouette (eroded
-    a pixel: its rim is pose error as often as occlusion), stored at the original's own depth (something is in
-    front of it), and where the background NeRF's surface is nearer (`behind_scene`; its depth). The plate
-    catches what the NeRF learned too flat (the lab's chest walls); the NeRF, what never moved off the plate."""
+    a pixel: its rim is pose error as often as occlusion), stored at the original's own depth less a millimetre
+    (something stands in front of it there: a chest's wall, a pot's rim)."""
     shape = frames.shape[:3]
     if not (cfg.scene_occlusion and cam.mount == "static" and "depth" in stage):
         return np.zeros(shape, bool), np.zeros(shape, bool), np.zeros(shape, np.float32)
@@ -281,13 +258,7 @@ def _hidden_by_scene(cam, frames, stage: dict, occluders: dict, scene: dict | No
     seen = shows_plate(frames, stage["render_err"][cam.name], plate, valid, cfg.plate_threshold)
     k3 = np.ones((3, 3), np.uint8)
     hid = seen & np.stack([cv2.erode((z > 0).astype(np.uint8), k3) > 0 for z in obj_z]).reshape(shape)
-    z = np.where(hid, np.maximum(obj_z - 1e-3, 1e-4), 0.0).astype(np.float32)
-    if scene is not None and cam.name in scene:
-        rgb, s_z = scene[cam.name]
-        near = behind_scene(frames, obj_z, rgb, s_z, cfg.scene_margin_m, cfg.scene_threshold)
-        z = np.where(near, s_z[None], z)
-        hid |= near
-    return seen, hid, z
+    return seen, hid, np.where(hid, np.maximum(obj_z - 1e-3, 1e-4), 0.0).astype(np.float32)
 
 
 def occluders_to_arrays(occluders: dict) -> dict[str, np.ndarray]:

@@ -34,7 +34,7 @@ def _open_state(cfg: AugmentConfig, model_path: str) -> dict:
     model_info.check_scale(model, model_path)
     reader, cache = DatasetReader(cfg.dataset), EraseCache(cfg.erase_cache)
     return {"reader": reader, "cache": cache, "model": model, "name": model_info.model_name(model, model_path),
-            "refit": _finger_refit(cfg, reader.meta, cache, model), "scene": cache.scene()}
+            "refit": _finger_refit(cfg, reader.meta, cache, model)}
 
 
 def _finger_refit(cfg: AugmentConfig, meta, cache, model) -> FingerRefit | None:
@@ -89,7 +89,7 @@ def augment_one(i: int, out_root: str, meta, opts: RenderOptions, cfg: AugmentCo
     if _needs_grasp_but_none(entry.get("grasp_events", []), cfg):
         return {"index": i, "skipped": "no grasp of the object detected in the gripper-opening signal"}
     frames, masks = render_episode(model, meta, ep, entry, opts, episode_seed(cfg.noise_seed, i, object_name),
-                                   _W.get("refit"), _W.get("scene"))
+                                   _W.get("refit"))
     extras = dict(ep.extras)
     extras.update({f"mask_novel_{cam}": m for cam, m in masks.items()})
     new_ep = dataclasses.replace(ep, frames=frames, extras=extras)
@@ -101,9 +101,6 @@ def _render_options(cfg: AugmentConfig, cache) -> RenderOptions:
     opts = cfg.render_options()
     if opts.align_grasp_height and not opts.original_height_m:  # erase measured the original from its model
         opts = dataclasses.replace(opts, original_height_m=cache.meta.get("original_height_m"))
-    conf = cache.meta["key_inputs"]["config"]
-    if conf.get("scene_occlusion"):  # hidden by the static scene as erase judged it
-        opts = dataclasses.replace(opts, scene_margin_m=conf["scene_margin_m"], scene_threshold=conf["scene_threshold"])
     if cache.meta.get("occluder_depth") == "exact":  # the gripper's own depth: no bias for estimated finger planes
         opts = dataclasses.replace(opts, finger_depth_bias_m=0.0)
     return opts

@@ -29,8 +29,6 @@ class RenderOptions:
     original_height_m: float | None = None
     finger_depth_bias_m: float = 0.008
     pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
-    scene_margin_m: float = 0.03
-    scene_threshold: float = 0.1
     chunk_frames: int = 16
     device: str = "cpu"
 
@@ -80,11 +78,8 @@ class FingerRefit:
 
 
 def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions, seed: int,
-                   refit: FingerRefit | None = None, scene: dict | None = None) -> tuple[dict, dict]:
-    """-> (frames {cam: uint8 [T, H, W, 3]}, masks {cam: uint8 [T, H, W]} of the drawn novel object).
-
-    scene: the erase cache's static-camera scene (`EraseCache.scene`): where it is nearer than the novel object
-    (`segment.object_masks.behind_scene` on the object-free frame, outside the erased region) it is drawn over it."""
+                   refit: FingerRefit | None = None) -> tuple[dict, dict]:
+    """-> (frames {cam: uint8 [T, H, W, 3]}, masks {cam: uint8 [T, H, W]} of the drawn novel object)."""
     rng = np.random.default_rng(seed)
     T_wo = np.asarray(cache_entry["T_world_obj"], dtype=np.float64)
     events = cache_entry.get("grasp_events", [])
@@ -105,12 +100,9 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         if refit is not None and cam.name in refit.renderers and occ is not None:
             bg, occ, occ_depth = _refit_fingers(refit, cam, episode, T_wo, events, poses[cam.name], bg, occ,
                                                 occ_depth, opts)
-        seen = None
-        if scene is not None and cam.name in scene:  # the scene pixels erase did not fill: observed, not guessed
-            seen = (*scene[cam.name], cache_entry["mask_object"][cam.name] <= 127)
         frames[cam.name], masks[cam.name] = _render_camera(
-            model, cam.intrinsics, T_oc, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts, jit, dev,
-            seen)
+            model, cam.intrinsics, T_oc, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts, jit, dev
+        )
     return frames, masks
 
 
@@ -121,8 +113,7 @@ def _jitter_factors(rng: np.random.Generator, s: float) -> tuple[float, float, f
     return (1 + s * u[0], 1 + s * u[1], 1 + s * u[2], 0.1 * s * u[3])
 
 
-def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain, support_z, opts, jit, dev,
-                   scene=None):
+def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain, support_z, opts, jit, dev):
     T = len(T_oc)
     out = np.empty_like(bg_u8)
     mask_out = np.empty(bg_u8.shape[:3], dtype=np.uint8)
@@ -142,8 +133,6 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain
         if occ is not None and occ_depth is not None:
             occ = C.occluder_in_front(occ, torch.from_numpy(occ_depth[s:e].astype(np.float32)).to(dev), depth.to(dev),
                                       bias_m=opts.finger_depth_bias_m)
-        if scene is not None:
-            occ = _scene_in_front(*scene[:2], scene[2][s:e], bg_u8[s:e], alpha, depth, occ, opts)
         if opts.shadow:
             sh = C.contact_shadow(K_inv, torch.tensor(T_wc[s:e], device=dev), torch.tensor(T_wo[s:e], device=dev),
                                   intr.height, intr.width, support_z, half_xy, strength=opts.shadow_strength)
@@ -152,17 +141,6 @@ def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain
         out[s:e] = (img.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
         mask_out[s:e] = (M.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
     return out, mask_out
-
-
-def _scene_in_front(rgb, z, seen, bg_u8, alpha, depth, occ, opts):
-    """The occluders with the static scene (rgb, z; `seen` [T, H, W]: observed there) added where it hides the
-    novel object."""
-    from nerfaug.segment.object_masks import behind_scene
-
-    obj_z = np.where(alpha.cpu().numpy() >= 0.5, depth.float().cpu().numpy(), 0.0)
-    hid = behind_scene(bg_u8, obj_z, rgb, z, opts.scene_margin_m, opts.scene_threshold) & seen
-    hid = torch.from_numpy(hid).to(alpha.device, torch.float32)
-    return hid if occ is None else torch.maximum(occ, hid)
 
 
 def _refit_fingers(refit: FingerRefit, cam, episode, T_wo, events, T_wc, bg, occ, occ_depth, opts):

@@ -204,24 +204,6 @@ def render_rays_fast(model: BackgroundModel, o: torch.Tensor, d: torch.Tensor, n
     return acc + torch.exp(-log_T)[:, None] * _beyond(model, o, d, t_floor)
 
 
-@torch.no_grad()
-def render_surface(model: BackgroundModel, o: torch.Tensor, d: torch.Tensor, n_samples: int = 64,
-                   opacity: float = 0.5, near: float = 0.02) -> tuple[torch.Tensor, torch.Tensor]:
-    """Colour rgb [R, 3] and depth t [R] along the (unit) rays of the scene's first surface: where the volume's
-    accumulated opacity first reaches `opacity`, else where the ray meets the floor, else inf."""
-    ts, deltas, hit, t_floor = sample_points(model, o, d, n_samples, False, near)
-    x = o[:, None] + ts[..., None] * d[:, None]
-    sigma, rgb = _field_at(model, x, True)
-    tau = sigma * deltas
-    cum = torch.cumsum(tau, -1)
-    w = torch.exp(-(cum - tau)) * (1 - torch.exp(-tau))
-    colour = (w[..., None] * rgb).sum(1) + torch.exp(-cum[:, -1])[:, None] * _beyond(model, o, d, t_floor)
-    reach = cum >= -math.log(1.0 - opacity)
-    first = reach.float().argmax(-1)
-    t = torch.where(reach.any(-1), ts.gather(1, first[:, None])[:, 0], t_floor)
-    return colour, t
-
-
 def auto_box(T_world_cam: np.ndarray, dirs_cam: np.ndarray, support_z: float, height_m: float,
              max_extent_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Workspace box from where the cameras' rays meet the support plane (1st-99th percentile of the hits, grown

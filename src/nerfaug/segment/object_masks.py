@@ -153,17 +153,6 @@ def in_front(occ: np.ndarray, occ_depth: np.ndarray, alpha: np.ndarray, depth: n
     return (occ > 0) & ((occ_depth <= 0) | (alpha < 0.5) | ~(depth > 0) | (occ_depth < depth))
 
 
-def behind_scene(frames: np.ndarray, obj_depth: np.ndarray, scene_rgb: np.ndarray, scene_z: np.ndarray,
-                 margin_m: float, threshold: float) -> np.ndarray:
-    """Pixels of the object's render that the static scene hides -> bool [T, H, W]: the scene's surface is nearer
-    than the object's render by more than margin_m, and the frame shows the scene's colour there (every channel
-    within threshold, of 1.0: a surface the model misplaced, or the scene in a passing shadow, does not count).
-    frames uint8 [T, H, W, 3]; obj_depth [T, H, W] (0: not the object); scene_rgb [H, W, 3], scene_z [H, W]."""
-    near = (obj_depth > 0) & (scene_z[None] < obj_depth.astype(np.float32) - margin_m)
-    same = np.abs(frames.astype(np.int16) - scene_rgb[None].astype(np.int16)).max(-1) <= threshold * 255
-    return near & same
-
-
 def shows_plate(frames: np.ndarray, render_err: np.ndarray, plate: np.ndarray, valid: np.ndarray,
                 threshold: float) -> np.ndarray:
     """Where a static camera sees its background plate rather than the object's render -> bool [T, H, W]: the
