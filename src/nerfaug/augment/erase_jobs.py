@@ -78,7 +78,8 @@ def fill_job(i: int) -> int:
 
 def run_jobs(job, todo: list[int], cfg, state: dict, on_done) -> list:
     """job(i) for every episode in todo: inline on this process's `state` with one worker (or one episode), else in
-    cfg.workers spawned processes (0: one per core, at most 8) that load their own state. on_done(i, result) after each."""
+    cfg.workers spawned processes (0: one per core, at most 8) that load their own state. on_done(i, result) after
+    each."""
     from nerfaug.workers import spawn_pool
 
     workers = cfg.workers or min(os.cpu_count() or 1, 8)

@@ -202,7 +202,7 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0
         occ = np.where(front, 255, occ).astype(np.uint8)
-        not_obj, by_scene, scene_z = _hidden_by_scene(cam, frames, stage, occluders, cfg)
+        not_obj, by_scene, hidden_z = _hidden_by_scene(cam, frames, stage, occluders, cfg)
         by_scene &= (stage["mask"][cam.name] > 0) & (occ == 0)
         occ[by_scene] = 255
         mask = np.where((occ > 0) | not_obj, 0, stage["mask"][cam.name]).astype(np.uint8)
@@ -235,7 +235,7 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
                                                    cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
         if by_scene.any():
-            depth = np.where(by_scene, scene_z, depth)
+            depth = np.where(by_scene, hidden_z, depth)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask
