@@ -58,3 +58,14 @@ def test_erase_episode_keeps_the_still_scene_in_front(tmp_path):
     off = dataclasses.replace(cfg, scene_occlusion=False)
     assert (erase_episode(meta, ep, stage, {"s": (plate, np.ones((H, W), bool))}, None, off)["mask_object"]["s"][
         obj & ~visible] > 127).all()
+
+
+def test_plate_threshold_out_of_range_is_refused(tmp_path):
+    import pytest
+
+    from nerfaug.augment.erase_config import EraseConfig
+
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="--plate-threshold"):
+            EraseConfig(dataset=tmp_path / "d", out=tmp_path / "o", roi_min=(0, 0, 0), roi_max=(1, 1, 1),
+                        plate_threshold=bad)
