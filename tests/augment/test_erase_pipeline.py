@@ -336,8 +336,9 @@ def test_never_grasped_object_keeps_what_lies_on_it(tmp_path, monkeypatch):
     (model / "config.json").write_text("{}")
     monkeypatch.setattr(erase, "load_original", lambda path, meta, cfg: BoxModel())
     reader = DatasetReader(tmp_path / "demos")
-    run_erase(_cfg(tmp_path / "demos", model, tmp_path / "on", never_grasped=True))
-    run_erase(_cfg(tmp_path / "demos", model, tmp_path / "off", never_grasped=True, front_min_px=0))
+    # GrabCut everywhere: the 32-px scene's box is below --grabcut-min-px, and the item's rim is GrabCut's to cut
+    run_erase(_cfg(tmp_path / "demos", model, tmp_path / "on", never_grasped=True, grabcut_min_px=0))
+    run_erase(_cfg(tmp_path / "demos", model, tmp_path / "off", never_grasped=True, front_min_px=0, grabcut_min_px=0))
     on, off = EraseCache(tmp_path / "on"), EraseCache(tmp_path / "off")
     for i, (item, inner) in items.items():
         assert inner.sum() >= 2 * 25

@@ -150,13 +150,16 @@ def _stage_ok(path: Path) -> dict | None:
         with np.load(path, allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
         d["grasp_events"] = events_from_json(json.loads(str(d.pop("grasp_events_json"))))
+        d["pose_fixes"] = json.loads(str(d.pop("pose_fixes_json")))
         return d
     except (OSError, KeyError, ValueError, json.JSONDecodeError, EOFError):
         return None
 
 
 def _save_stage(path: Path, st: dict) -> None:
-    arrays = {"T_world_obj": st["T_world_obj"], "grasp_events_json": np.array(json.dumps(events_to_json(st["grasp_events"])))}
+    arrays = {"T_world_obj": st["T_world_obj"],
+              "grasp_events_json": np.array(json.dumps(events_to_json(st["grasp_events"]))),
+              "pose_fixes_json": np.array(json.dumps(st.get("pose_fixes", [])))}
     for cam, m in st["mask"].items():
         arrays[f"mask/{cam}"], arrays[f"front/{cam}"], arrays[f"gain/{cam}"] = m, st["front"][cam], st["gain"][cam]
         arrays[f"depth/{cam}"], arrays[f"render_err/{cam}"] = st["depth"][cam], st["render_err"][cam]
@@ -170,7 +173,7 @@ def _save_stage(path: Path, st: dict) -> None:
 
 
 def _unpack_stage(d: dict, meta) -> dict:
-    return {"T_world_obj": d["T_world_obj"], "grasp_events": d["grasp_events"],
+    return {"T_world_obj": d["T_world_obj"], "grasp_events": d["grasp_events"], "pose_fixes": d["pose_fixes"],
             "mask": {c.name: d[f"mask/{c.name}"] for c in meta.cameras},
             "front": {c.name: d[f"front/{c.name}"] for c in meta.cameras},
             "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras},

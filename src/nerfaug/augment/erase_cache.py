@@ -30,9 +30,10 @@ from nerfaug.data.atomic import atomic_write, write_json_atomic
 from nerfaug.geometry.pose_chain import GraspEvent
 
 FORMAT = "nerfaug-erase-cache"
-VERSION = 6  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper;
+VERSION = 7  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper;
 # 5: stage masks hold `front` (pixels in front of a never-grasped object), mask_gripper includes them;
-# 6: stage masks hold the original's rendered depth and render error; static cameras' hidden pixels are occluders
+# 6: stage masks hold the original's rendered depth and render error; static cameras' hidden pixels are occluders;
+# 7: stage masks hold the pose fixes (`segment.pose_refine`), the masks are made at the fixed poses
 META = "erase.json"
 _OURS = (META, "stage_masks", "gripper.npz", "background", "episodes")
 
@@ -79,11 +80,13 @@ def events_from_json(d: list[dict]) -> list[GraspEvent]:
 
 def write_episode(root: Path, i: int, entry: dict) -> None:
     """entry: object_free / mask_object / mask_gripper / depth_gripper {cam: array}, exposure_gain {cam: [T]},
-    T_world_obj [T, 4, 4], grasp_events."""
+    T_world_obj [T, 4, 4] (the pose chain's, where augment puts the novel object), grasp_events, pose_fixes (the
+    segments `segment.pose_refine` moved the original by to make its masks)."""
     def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"], f.attrs["version"], f.attrs["episode"] = FORMAT, VERSION, i
             f.attrs["grasp_events"] = json.dumps(events_to_json(entry["grasp_events"]))
+            f.attrs["pose_fixes"] = json.dumps(entry.get("pose_fixes", []))
             f.create_dataset("T_world_obj", data=np.asarray(entry["T_world_obj"], np.float64))
             for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper"):
                 for cam, x in entry[group].items():
@@ -102,7 +105,8 @@ def read_episode(root: Path, i: int, cameras: list[str] | None = None) -> dict:
             if f.attrs.get("format") != FORMAT or int(f.attrs.get("version", -1)) != VERSION:
                 raise ValueError(f"format {f.attrs.get('format')!r} v{f.attrs.get('version')}")
             T_wo = f["T_world_obj"][()]
-            out = {"T_world_obj": T_wo, "grasp_events": events_from_json(json.loads(f.attrs["grasp_events"]))}
+            out = {"T_world_obj": T_wo, "grasp_events": events_from_json(json.loads(f.attrs["grasp_events"])),
+                   "pose_fixes": json.loads(f.attrs["pose_fixes"])}
             cams = cameras if cameras is not None else list(f["object_free"].keys())
             for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper", "exposure_gain"):
                 out[group] = {c: f[f"{group}/{c}"][()] for c in cams}

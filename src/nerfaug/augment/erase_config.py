@@ -12,6 +12,7 @@ from nerfaug.augment.trajectory import GraspConfig
 from nerfaug.inpaint.train import BackgroundOptions
 from nerfaug.segment.gripper import GripperMaskConfig
 from nerfaug.segment.object_masks import MaskOptions
+from nerfaug.segment.pose_refine import RefineOptions
 
 # Fields that do not change what is computed: left out of the cache key.
 # Input files enter the key by their content hash, not their path.
@@ -22,7 +23,7 @@ NOT_IN_KEY = ("dataset", "out", "device", "threads", "workers", "rebuild", "orig
 STAGE_FIELDS = {
     "masks": ("roi_min", "roi_max", "sam_model_type", "grasp_signal", "close_below_m", "open_above_m",
               "attach_radius_m", "settle_on_release", "never_grasped", "sigma_t_m", "sigma_r_rad", "held_sigma_scale",
-              "max_band_px", "grabcut_iters", "front_min_px", "allow_other_object"),
+              "max_band_px", "grabcut_iters", "grabcut_min_px", "front_min_px", "allow_other_object", "refine_pose_m"),
     "occluders": ("gripper_bins", "gripper_change_threshold", "gripper_max_changed_fraction", "bg_frame_stride", "seed"),
     "background": ("fill", "bg_iters", "bg_rays", "bg_samples", "bg_height_m", "bg_max_extent_m"),
 }
@@ -72,10 +73,17 @@ class EraseConfig:
     """Pose rotation uncertainty (radians, one sigma)."""
     held_sigma_scale: float = MaskOptions.held_sigma_scale
     """Uncertainty multiplier while the object is held (grasp slip)."""
+    refine_pose_m: float = RefineOptions.range_m
+    """With --original: each grasp's hold and each rest after a release gets the translation (up to this far, per
+    axis, metres) that best explains the frames, rendered and compared (`segment.pose_refine`): the chain freezes a
+    grasp that slips and sets a released object on the table when it lands on a chest's floor. 0: off."""
     max_band_px: float = MaskOptions.max_band_px
     """Cap on GrabCut's band half-width in pixels."""
     grabcut_iters: int = MaskOptions.grabcut_iters
     """GrabCut iterations per frame (0: keep the rendered silhouette)."""
+    grabcut_min_px: int = MaskOptions.min_sure_px
+    """Frames whose silhouette, eroded by the band, keeps fewer pixels than this keep the rendered silhouette: on a
+    bottle a few pixels wide GrabCut moved more boundary pixels wrong than right (0: GrabCut everywhere)."""
     front_min_px: int = 20
     """Never-grasped objects: blobs of at least this many pixels inside the rendered silhouette whose colour the
     model explains not even as a shade of it (`segment.object_masks.front_of_object`: the pear set on the plate,
@@ -158,11 +166,14 @@ class EraseConfig:
             raise ValueError(f"erase: --roi-min {self.roi_min} must be below --roi-max {self.roi_max} on every axis")
         if self.sam_checkpoint is not None and self.prompts is None:
             raise ValueError("erase: --sam-checkpoint needs --prompts (it segments the prompted first frames)")
-        if min(self.fill_grow_px, self.threads, self.front_min_px, self.workers) < 0 or self.bg_frame_stride < 1:
+        if (min(self.fill_grow_px, self.threads, self.front_min_px, self.workers, self.grabcut_min_px) < 0
+                or self.bg_frame_stride < 1):
             raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0, --front-min-px >= 0, "
-                             "--workers >= 0 are required")
+                             "--workers >= 0, --grabcut-min-px >= 0 are required")
         if not 0 < self.plate_threshold <= 1:
             raise ValueError(f"erase: --plate-threshold must be in (0, 1], got {self.plate_threshold}")
+        if not 0 <= self.refine_pose_m <= 0.05:  # also refuses nan
+            raise ValueError(f"erase: --refine-pose-m is metres, 0 (off) to 0.05, got {self.refine_pose_m}")
         if not (self.bg_height_m > 0 and self.bg_max_extent_m > 0):
             raise ValueError("erase: --bg-height-m and --bg-max-extent-m must be > 0")
         if not abs(self.finger_plane_offset_m) <= 0.05:  # also refuses nan
@@ -183,7 +194,11 @@ class EraseConfig:
 
     def mask_options(self) -> MaskOptions:
         return MaskOptions(self.sigma_t_m, self.sigma_r_rad, self.held_sigma_scale, max_band_px=self.max_band_px,
-                           grabcut_iters=self.grabcut_iters, front_min_px=self.front_min_px if self.never_grasped else 0)
+                           grabcut_iters=self.grabcut_iters, min_sure_px=self.grabcut_min_px,
+                           front_min_px=self.front_min_px if self.never_grasped else 0)
+
+    def refine_options(self) -> RefineOptions:
+        return RefineOptions(range_m=self.refine_pose_m)
 
     def gripper_options(self) -> GripperMaskConfig:
         return GripperMaskConfig(n_bins=self.gripper_bins, change_threshold=self.gripper_change_threshold,

@@ -24,6 +24,7 @@ from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_
 from nerfaug.segment.fingers import finger_layers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
 from nerfaug.segment.object_masks import masks_from_model, shows_plate
+from nerfaug.segment.pose_refine import refine_trajectory
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
 from nerfaug.segment.refine import _disk, feather
 
@@ -54,15 +55,21 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
     T_wo, events = trajectory.object_trajectory(meta, ep, cfg.grasp(), where)
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     held = held_mask(events, len(T_wo))
-    out = {"T_world_obj": T_wo, "grasp_events": events, "mask": {}, "front": {}, "gain": {}, "depth": {},
-           "render_err": {}, "robot": {}, "robot_depth": {}, "robot_behind": {}}
+    rendered = {c.name: robot[c.name].render(ep.T_world_gripper, ep.gripper_opening, colour=cfg.restore_fingers,
+                                              whole=True) for c in meta.cameras} if robot is not None else {}
+    T_seen, fixes = T_wo, []
+    if model is not None and cfg.refine_pose_m > 0:
+        cams = [(c.intrinsics, ep.frames[c.name], poses[c.name], rendered[c.name][0] if rendered else None)
+                for c in meta.cameras]
+        T_seen, fixes = refine_trajectory(model, cams, T_wo, events, cfg.refine_options(), device=cfg.device)
+    out = {"T_world_obj": T_wo, "grasp_events": events, "pose_fixes": fixes, "mask": {}, "front": {}, "gain": {},
+           "depth": {}, "render_err": {}, "robot": {}, "robot_depth": {}, "robot_behind": {}}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
-        T_oc = chain_T_obj_cam(T_wo, poses[cam.name])
+        T_oc = chain_T_obj_cam(T_seen, poses[cam.name])
         occ = occ_depth = None
         if robot is not None:
-            whole, rgb, occ_depth = robot[cam.name].render(ep.T_world_gripper, ep.gripper_opening,
-                                                           colour=cfg.restore_fingers, whole=True)
+            whole, rgb, occ_depth = rendered[cam.name]
             occ = whole.astype(np.uint8) * 255
         if model is not None:
             m, front, gain, occ, depth, render_err = masks_from_model(
@@ -191,11 +198,11 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
     fingers or robot, the stage's `front` pixels, and in static cameras the still scene where it hides the object:
     `_hidden_by_scene`), depth_gripper (z-depth in metres of the visible fingers, of the whole gripper when rendered
     from its MJCF, of the object where the scene hides it; 0 where not known: always in front), exposure_gain per
-    camera, pose chain."""
+    camera, pose chain and its fixes."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
-             "object_free": {}, "mask_object": {}, "mask_gripper": {}, "depth_gripper": {},
-             "exposure_gain": stage["gain"]}
+             "pose_fixes": stage.get("pose_fixes", []), "object_free": {}, "mask_object": {}, "mask_gripper": {},
+             "depth_gripper": {}, "exposure_gain": stage["gain"]}
     for cam in meta.cameras:
         frames = ep.frames[cam.name]
         robot = stage.get("robot", {}).get(cam.name)

@@ -182,6 +182,10 @@ def _strip(src_ep, entry: dict, gt_ep, path: Path, n: int = 6) -> None:
     iio.imwrite(path, np.concatenate(rows, 0))
 
 
+def _median(x: list[float]) -> float:
+    return float(np.median(x)) if x else float("nan")
+
+
 def _summary(per_ep: list[dict]) -> dict:
     cams = per_ep[0].keys()
     out = {}
@@ -192,6 +196,21 @@ def _summary(per_ep: list[dict]) -> dict:
         s["leftover_worst"] = float(max(r["leftover"] for r in rows))
         out[cam] = s
     return out
+
+
+def _pose_errors(entry: dict, src_ep) -> tuple[list[float], list[float]]:
+    """The original's position error (mm) against the sim's, per frame of the spans the chain guessed (holds, rests
+    after releases): the chain's, and after erase's render-and-compare fixes."""
+    from nerfaug.segment.pose_refine import apply_fixes, segments
+
+    true = src_ep.extras.get("T_world_obj")
+    if true is None:
+        return [], []
+    chain = np.asarray(entry["T_world_obj"])
+    fixed = apply_fixes(chain, entry.get("pose_fixes", []))
+    ts = [t for t0, t1, _ in segments(entry["grasp_events"], len(chain)) for t in range(t0, t1)]
+    err = lambda T: (1000 * np.linalg.norm(T[ts, :3, 3] - true[ts, :3, 3], axis=1)).tolist()
+    return err(chain), err(fixed)
 
 
 def run_task(cfg: EraseBenchConfig, task: str) -> dict:
@@ -216,9 +235,12 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     cache = EraseCache(root / "cache")
     cache.check_matches(reader)
     gt = DatasetReader(gt_root)
-    per_ep, opencv_s = [], {"telea": 0.0, "ns": 0.0}
+    per_ep, opencv_s, pose_err, fixes = [], {"telea": 0.0, "ns": 0.0}, ([], []), []
     for i in reader.indices:
         src, entry, g = reader.load(i), cache.load(i), gt.load(i)
+        for acc, e in zip(pose_err, _pose_errors(entry, src)):
+            acc.extend(e)
+        fixes += entry["pose_fixes"]
         fills = {}
         for method in opencv_s:
             t1 = time.perf_counter()
@@ -234,6 +256,8 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     return {"task": task, "object": reader.meta.object_name, "episodes": n, "frames": sum(reader.length(i) for i in reader.indices),
             "cameras": list(cache.cameras), "summary": _summary(per_ep), "per_episode": per_ep,
             "erase_timings_s": timings, "erase_resumed": res["resumed"],
+            "pose_err_mm": {"chain": _median(pose_err[0]), "fixed": _median(pose_err[1]),
+                            "fixed_segments": sum(any(f["delta_m"]) for f in fixes), "segments": len(fixes)},
             "erase_30_demos_s_extrapolated": fixed + 30 * per_episode, "opencv_fill_s": opencv_s,
             "object_nerf_train_s": train_s, "prep_s": prep_s}
 
@@ -249,15 +273,20 @@ def _markdown(results: list[dict], cmd: str) -> str:
                          f"{100 * s['leftover']:.2f} % | {s['psnr_nerf']:.2f} | {s['psnr_telea']:.2f} | "
                          f"{s['psnr_ns']:.2f} | {s['psnr_input']:.2f} | {s['psnr_nerf_resting']:.2f} | "
                          f"{s['psnr_telea_resting']:.2f} | {s['gripper_iou']:.3f} |")
-    lines += ["", "| task | masks s | fingers/plates s | background NeRF s | fill s | 30 demos (extrapolated) s |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "| task | masks s | fingers/plates s | background NeRF s | fill s | 30 demos (extrapolated) s "
+              "| pose error chain / fixed mm | spans fixed |", "|---|---|---|---|---|---|---|---|"]
     for r in results:
-        t = r["erase_timings_s"]
+        t, pe = r["erase_timings_s"], r["pose_err_mm"]
         lines.append(f"| {r['task']} | {t.get('masks_s', 0):.1f} | {t.get('occluders_s', 0):.1f} | "
-                     f"{t.get('background_s', 0):.1f} | {t.get('fill_s', 0):.1f} | {r['erase_30_demos_s_extrapolated']:.0f} |")
+                     f"{t.get('background_s', 0):.1f} | {t.get('fill_s', 0):.1f} | "
+                     f"{r['erase_30_demos_s_extrapolated']:.0f} | {pe['chain']:.1f} / {pe['fixed']:.1f} | "
+                     f"{pe['fixed_segments']} of {pe['segments']} |")
     lines += ["", "PSNR (dB) inside the ground-truth object mask, fingers excluded, against the empty-scene render; "
               "'resting': frames where the object is not held (held, it hides finger pads that the empty scene shows).",
-              "Leftover: ground-truth object pixels outside the erased region."]
+              "Leftover: ground-truth object pixels outside the erased region.",
+              "Pose error: median distance (mm) of the original's position from the sim's over the frames the pose "
+              "chain guesses (holds, rests after releases), as the chain puts it and after erase's render-and-compare "
+              "fixes (`segment.pose_refine`); spans fixed: those it moved."]
     return "\n".join(lines) + "\n"
 
 

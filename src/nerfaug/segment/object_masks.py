@@ -32,6 +32,11 @@ class MaskOptions:
     """Band half-width in sigmas."""
     max_band_px: float = 10.0
     """Cap on the band half-width in pixels (a camera right at the object)."""
+    min_band_px: float = 2.0
+    """Floor on the band half-width in pixels."""
+    min_sure_px: int = 16
+    """GrabCut only where its sure foreground (the silhouette eroded by the band) keeps this many pixels; else the
+    rendered silhouette (`refine.refine_mask`; measured on place_in_chest's static view, a 30-70 px bottle)."""
     grabcut_iters: int = 3
     """GrabCut iterations per frame (0: keep the rendered silhouette, no refinement)."""
     explain_threshold: float = 0.2
@@ -111,6 +116,7 @@ def exposure_gain(frames: np.ndarray, rgb: np.ndarray, alpha: np.ndarray, min_pi
     return np.clip(smooth, *GAIN_RANGE).astype(np.float32)
 
 
+IN_FRONT_MARGIN_M = 0.005  # see in_front
 SHADE_RANGE = (0.3, 1.25)  # observed / rendered luminance a shadow or a highlight on the object can explain
 
 
@@ -146,11 +152,13 @@ def front_of_object(frames: np.ndarray, rgb: np.ndarray, alpha: np.ndarray, thre
     return out
 
 
-def in_front(occ: np.ndarray, occ_depth: np.ndarray, alpha: np.ndarray, depth: np.ndarray) -> np.ndarray:
+def in_front(occ: np.ndarray, occ_depth: np.ndarray, alpha: np.ndarray, depth: np.ndarray,
+             margin_m: float = IN_FRONT_MARGIN_M) -> np.ndarray:
     """Which occluder pixels stand in front of the object -> bool [T, H, W]: all of them outside its rendered
     silhouette (alpha < 0.5) or without a known depth (0), else those nearer the camera than the object's render
-    (a held object hides the pads behind it: they are not in front of it). Depths are camera z in metres."""
-    return (occ > 0) & ((occ_depth <= 0) | (alpha < 0.5) | ~(depth > 0) | (occ_depth < depth))
+    by more than margin_m (a held object hides the pads behind it: they are not in front of it; where a pad
+    presses on it the two depths meet, and the render's depth is a few millimetres off). Depths: camera z, metres."""
+    return (occ > 0) & ((occ_depth <= 0) | (alpha < 0.5) | ~(depth > 0) | (occ_depth < depth - margin_m))
 
 
 def shows_plate(frames: np.ndarray, render_err: np.ndarray, plate: np.ndarray, valid: np.ndarray,
@@ -207,8 +215,9 @@ def masks_from_model(
             z = float(np.median(depth[t][sil])) if np.isfinite(depth[t][sil]).all() else float(z_origin[t])
             scale = opts.held_sigma_scale if held[t] else 1.0
             r = uncertainty_radius_px(intr, z, scale * opts.sigma_t_m, scale * opts.sigma_r_rad, radius_m,
-                                      opts.n_sigma, max_px=opts.max_band_px)
-            m = refine_mask(frames[t], alpha[t], r, occluder=occ, iters=opts.grabcut_iters, explained=explained[t])
+                                      opts.n_sigma, min_px=opts.min_band_px, max_px=opts.max_band_px)
+            m = refine_mask(frames[t], alpha[t], r, occluder=occ, iters=opts.grabcut_iters, explained=explained[t],
+                            min_sure_px=opts.min_sure_px)
         out[t] = feather(m)
         if occ is not None:
             out[t][occ > 0] = 0

@@ -100,18 +100,21 @@ def largest_components(mask: np.ndarray, seed: np.ndarray, min_px: int = 4) -> n
 def refine_mask(
     image: np.ndarray, alpha: np.ndarray, radius_px: float, occluder: np.ndarray | None = None,
     iters: int = 3, fg_alpha: float = 0.9, max_area_ratio: float = 2.0, explained: np.ndarray | None = None,
+    min_sure_px: int = 0,
 ) -> np.ndarray:
     """The object's visible pixels uint8 [H, W] {0, 1} from the image and the rendered alpha [H, W].
 
     A GrabCut result whose area is not within [1 / max_area_ratio, max_area_ratio] of the render's (a failed
     cut: object and background of one colour) falls back to the render's silhouette, minus occluders.
     explained {0, 1} [H, W]: pixels whose colour the render reproduces; they stay object whatever GrabCut says
-    (a dark part of the object next to a dark background is cut by colour alone).
+    (a dark part of the object next to a dark background is cut by colour alone). min_sure_px: with fewer sure
+    foreground pixels than this (a silhouette a few band widths across, as a bottle 50 cm from a static camera),
+    GrabCut's colour model of the object has too little to go on and the render's silhouette is kept.
     """
     tri = trimap_from_alpha(alpha, radius_px, fg_alpha, occluder)
     render = ((alpha >= 0.5) & ((occluder == 0) if occluder is not None else True)).astype(np.uint8)
     a_render = int(render.sum())
-    if a_render == 0:
+    if a_render == 0 or (tri == cv2.GC_FGD).sum() < min_sure_px:
         return render
     cut = largest_components(grabcut(image, tri, iters), tri == cv2.GC_FGD)
     a_cut = int(cut.sum())
