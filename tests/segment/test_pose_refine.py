@@ -6,6 +6,7 @@ import torch
 
 from nerfaug.geometry import camera, se3
 from nerfaug.geometry.pose_chain import GraspEvent
+from nerfaug.nerf.render import ray_aabb
 from nerfaug.segment.pose_refine import RefineOptions, colour_log_odds, refine_trajectory, segments
 
 INTR = camera.Intrinsics(64, 64, 90.0, 90.0, 32.0, 32.0)
@@ -15,9 +16,7 @@ LO, HI = np.array([-0.02, -0.015, 0.0]), np.array([0.02, 0.015, 0.06])  # a box 
 def _hit(T_obj_cam: np.ndarray):
     """Rays of every pixel against the box, in the object frame -> (hit bool [B, H, W], z-depth [B, H, W])."""
     o, d = camera.rays_world(INTR, T_obj_cam)  # d has z_cam = 1: the ray parameter is the z-depth
-    inv = 1 / np.where(np.abs(d) < 1e-12, 1e-12, d)
-    t0, t1 = (LO - o) * inv, (HI - o) * inv
-    tn, tf = np.minimum(t0, t1).max(-1), np.maximum(t0, t1).min(-1)
+    tn, tf = (t.numpy() for t in ray_aabb(*(torch.tensor(x) for x in (o, d, LO, HI))))
     hit = (tf > tn) & (tn > 0)
     return hit, np.where(hit, tn, 0.0)
 
