@@ -14,6 +14,11 @@ from contextlib import contextmanager
 from multiprocessing import get_context
 
 
+def n_workers(requested: int, jobs: int) -> int:
+    """Processes for `jobs` jobs: `requested`, or with 0 one per core (at most 8); never more than the jobs."""
+    return max(1, min(requested or min(os.cpu_count() or 1, 8), jobs))
+
+
 @contextmanager
 def spawn_pool(workers: int, initializer=None, initargs: tuple = ()):
     """A ProcessPoolExecutor of `workers` spawned processes with OMP_WAIT_POLICY=PASSIVE; the parent's own OpenMP

@@ -99,6 +99,8 @@ def test_bad_inputs_are_clear(lab, tmp_path):
         _cfg(root, demos, model, cache, gripper_mjcf=tmp_path / "gripper.xml")
     with pytest.raises(ValueError, match="pad-half-xz-m"):
         _cfg(root, demos, model, cache, pad_half_xz_m=(0.011, 0.0))
+    with pytest.raises(ValueError, match="--workers must be >= 0"):
+        _cfg(root, demos, model, cache, workers=-1)
 
     @dataclasses.dataclass
     class _InMillimetres:

@@ -21,8 +21,9 @@ class AugmentConfig:
     """Erase cache of this dataset (from `nerfaug erase`): object-free frames, masks, object trajectory."""
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))]
     """Output folder; one dataset per novel object is written to OUT/<object name>/."""
-    workers: int = 1
-    """Episodes rendered in parallel processes; torch threads are split between them."""
+    workers: int = 0
+    """Episodes rendered in parallel processes (0: one per core, at most 8); torch threads are split between them
+    (10 place_in_chest demos with the gripper's MJCF: 54 s in one process, 38 s in two, the same files)."""
     torch_threads: int = 0
     """Threads per worker (0: cores / workers)."""
     device: str = "cpu"
@@ -64,8 +65,8 @@ class AugmentConfig:
     def __post_init__(self) -> None:
         if not self.objects:
             raise ValueError("augment: give at least one --object MODEL directory")
-        if self.workers < 1:
-            raise ValueError(f"augment: --workers must be >= 1, got {self.workers}")
+        if self.workers < 0:
+            raise ValueError(f"augment: --workers must be >= 0 (0: one per core), got {self.workers}")
         if self.noise_t_m < 0 or self.noise_r_deg < 0:
             raise ValueError("augment: noise sigmas must be >= 0")
         if not 0 <= self.shadow_strength <= 1:

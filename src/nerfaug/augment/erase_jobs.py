@@ -8,7 +8,6 @@ two processes use two cores where one process on two threads is measured slower.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import as_completed
 
 import torch
@@ -80,11 +79,9 @@ def run_jobs(job, todo: list[int], cfg, state: dict, on_done) -> list:
     """job(i) for every episode in todo: inline on this process's `state` with one worker (or one episode), else in
     cfg.workers spawned processes (0: one per core, at most 8) that load their own state. on_done(i, result) after
     each."""
-    from nerfaug.workers import spawn_pool
+    from nerfaug.workers import n_workers, spawn_pool
 
-    workers = cfg.workers or min(os.cpu_count() or 1, 8)
-    workers = min(workers, len(todo))
-    results = []
+    workers, results = n_workers(cfg.workers, len(todo)), []
     if workers <= 1:
         _W.clear()
         _W.update(state)

@@ -21,7 +21,7 @@ from nerfaug.augment.config import AugmentConfig
 from nerfaug.augment.render import FingerRefit, RenderOptions, episode_seed, render_episode
 from nerfaug.data.atomic import write_json_atomic
 from nerfaug.data.episodes import DatasetReader, DatasetWriter, Episode
-from nerfaug.workers import spawn_pool
+from nerfaug.workers import n_workers, spawn_pool
 
 _W: dict = {}  # per-process state: reader, cache, model (loaded once per worker)
 
@@ -139,7 +139,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     opts = _render_options(cfg, cache)
     records, t_start = [], time.perf_counter()
     task = progress.add_task(f"augment {name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
-    workers = min(cfg.workers, max(1, len(todo)))
+    workers = n_workers(cfg.workers, len(todo))
     if workers <= 1:
         _W.clear()
         _W.update(state)

@@ -135,7 +135,7 @@ def gripper_mjcf(demos: Path) -> Path:
 
 
 def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasped: bool, device: str = "cpu",
-            workers: int = 1, redraw_fingers: bool = False) -> list[Path]:
+            workers: int = 0, redraw_fingers: bool = False) -> list[Path]:
     """redraw_fingers: the fingers closed on the novel object in every camera (augment --gripper-mjcf, the lab's)."""
     from nerfaug.augment.config import AugmentConfig
     from nerfaug.augment.pipeline import run_augment
