@@ -32,8 +32,6 @@ class MaskOptions:
     """Band half-width in sigmas."""
     max_band_px: float = 10.0
     """Cap on the band half-width in pixels (a camera right at the object)."""
-    min_band_px: float = 2.0
-    """Floor on the band half-width in pixels."""
     min_sure_px: int = 16
     """GrabCut only where its sure foreground (the silhouette eroded by the band) keeps this many pixels; else the
     rendered silhouette (`refine.refine_mask`; measured on place_in_chest's static view, a 30-70 px bottle)."""
@@ -215,7 +213,7 @@ def masks_from_model(
             z = float(np.median(depth[t][sil])) if np.isfinite(depth[t][sil]).all() else float(z_origin[t])
             scale = opts.held_sigma_scale if held[t] else 1.0
             r = uncertainty_radius_px(intr, z, scale * opts.sigma_t_m, scale * opts.sigma_r_rad, radius_m,
-                                      opts.n_sigma, min_px=opts.min_band_px, max_px=opts.max_band_px)
+                                      opts.n_sigma, max_px=opts.max_band_px)
             m = refine_mask(frames[t], alpha[t], r, occluder=occ, iters=opts.grabcut_iters, explained=explained[t],
                             min_sure_px=opts.min_sure_px)
         out[t] = feather(m)
