@@ -107,16 +107,17 @@ def _bilinear(img: np.ndarray, f: np.ndarray, x: np.ndarray, y: np.ndarray) -> n
     return out
 
 
-def score(views: list[Views], deltas: np.ndarray) -> np.ndarray:
-    """Mean object log-odds under the silhouette moved by each candidate deltas [C, 3] (object frame, metres) -> [C].
+def camera_scores(views: list[Views], deltas: np.ndarray) -> np.ndarray:
+    """Mean object log-odds under the silhouette moved by each candidate deltas [C, 3] (object frame, metres), per
+    camera that sees the object -> [V, C] (V may be 0).
 
     The silhouette's points lie on a regular pixel grid, each standing for its cell, and a small move keeps them
     one (a move in depth scales each cell's area by (z / z')^2), so the area-weighted sum of the log-odds sampled
     (bilinearly: sub-pixel moves count) at the moved points is the log-likelihood of the labelling 'object
     inside, background outside' up to a constant (region-based pose tracking, as PWP3D): it rewards covering the
     object's pixels and leaving the background's, not just staying on the object. Per camera the sum over its
-    frames over its point count, then the mean over cameras."""
-    total, n_cams = np.zeros(len(deltas)), 0
+    frames over its point count."""
+    rows = []
     for v in views:
         if not len(v.p_cam):
             continue
@@ -126,26 +127,32 @@ def score(views: list[Views], deltas: np.ndarray) -> np.ndarray:
         f = np.broadcast_to(v.frame_of, uv.shape[:2])
         lo = _bilinear(v.log_odds, f, uv[..., 0] / v.stride - 0.5, uv[..., 1] / v.stride - 0.5)
         area = (v.p_cam[None, :, 2] / np.maximum(p[..., 2], 1e-4)) ** 2  # a point's pixel area scales as 1 / z^2
-        total += (lo * area).sum(1) / len(v.p_cam)
-        n_cams += 1
-    return total / max(n_cams, 1)
+        rows.append((lo * area).sum(1) / len(v.p_cam))
+    return np.array(rows).reshape(len(rows), len(deltas))
+
+
+def score(views: list[Views], deltas: np.ndarray) -> np.ndarray:
+    """`camera_scores` averaged over the cameras -> [C] (0 when no camera sees the object)."""
+    s = camera_scores(views, deltas)
+    return s.mean(0) if len(s) else np.zeros(len(deltas))
 
 
 def best_delta(views: list[Views], opts: RefineOptions) -> tuple[np.ndarray, float, float]:
     """Coarse-to-fine grid search -> (delta [3] metres, score at delta, score at zero). Steps of range/3, then a
     third of that twice, each a 7x7x7 or 5x5x5 grid around the best so far (about 0.5 mm at the end for 15 mm).
     No correction when it gains less than `min_gain` or any camera that sees the object scores it lower."""
-    zero = float(score(views, np.zeros((1, 3)))[0])
     best, step = np.zeros(3), opts.range_m / 3
     for half in (3, 2, 2):
         g = np.arange(-half, half + 1) * step
         cand = best + np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
         cand = cand[(np.abs(cand) <= opts.range_m + 1e-9).all(1)]
-        s = score(views, cand)
-        best, step = cand[int(np.argmax(s))], step / 3
-    val = float(score(views, best[None])[0])
-    worse = any(score([v], best[None])[0] < score([v], np.zeros((1, 3)))[0] for v in views if len(v.p_cam))
-    if val - zero < opts.min_gain or worse:  # a real slip explains every camera that sees the object better
+        best, step = cand[int(np.argmax(score(views, cand)))], step / 3
+    per_cam = camera_scores(views, np.stack([np.zeros(3), best]))  # [V, 2]: at zero, at the best
+    if not len(per_cam):
+        return np.zeros(3), 0.0, 0.0
+    zero, val = (float(x) for x in per_cam.mean(0))
+    # a real slip explains every camera that sees the object better
+    if val - zero < opts.min_gain or (per_cam[:, 1] < per_cam[:, 0]).any():
         return np.zeros(3), zero, zero
     return best, val, zero
 
