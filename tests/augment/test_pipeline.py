@@ -200,3 +200,37 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
         assert (b.frames["wrist"][ts] != a.frames["wrist"][ts]).any(axis=-1).mean() > 0.01
     assert moved > 10  # the sliver is narrower than the orange juice: the fingers close further in every grasp
     r.close()
+
+
+def test_render_reuse_matches_per_frame_renders(lab):
+    """The fixture's NeRF seen from one pose by 6 frames: without noise, reuse gives the render itself; with the
+    paper's noise, the warped renders match per-frame renders at the noisy poses (the real NeRF, both ways)."""
+    import torch
+
+    from nerfaug.augment.render_reuse import noisy_renderer
+    from nerfaug.geometry.camera import Intrinsics
+    from nerfaug.geometry.se3 import sample_pose_noise
+    from nerfaug.nerf.commands import look_at_T
+    from nerfaug.nerf.model import ObjectModel
+
+    _, _, model_dir, _ = lab
+    model = ObjectModel.load(model_dir)
+    intr = Intrinsics(64, 64, 70.0, 70.0, 32.0, 32.0)
+    lo, hi = model.bbox
+    T_oc = np.repeat(look_at_T(np.array([0.0, -0.12, 0.1]), 0.5 * (lo + hi))[None], 6, axis=0)
+    frames, dev = np.arange(6), torch.device("cpu")
+    for noise, tol in [(np.broadcast_to(np.eye(4), T_oc.shape), 1e-5),
+                       (sample_pose_noise(np.random.default_rng(0), 6, 0.002, 0.0087), None)]:
+        direct = noisy_renderer(model, intr, T_oc, noise, reuse=False, device=dev)(frames)
+        warped = noisy_renderer(model, intr, T_oc, noise, reuse=True, device=dev, min_px=0)(frames)
+        a0, a1 = direct[1], warped[1]
+        assert float(a0.sum()) > 50  # the object is in view
+        if tol:
+            torch.testing.assert_close(a1, a0, atol=tol, rtol=0)
+            continue
+        iou = float(((a0 > 0.5) & (a1 > 0.5)).sum() / ((a0 > 0.5) | (a1 > 0.5)).sum())
+        region = (a0 > 0.5) | (a1 > 0.5)
+        mse = float((((direct[0] * a0[..., None] - warped[0] * a1[..., None]) ** 2).sum(-1) / 3)[region].mean())
+        # Measured 0.98 / 40 dB; leaving the noise out (the render at the shared pose) scores 0.90 / 28 dB.
+        assert iou > 0.95 and 10 * np.log10(1 / mse) > 35, (iou, mse)
+        assert not torch.equal(a1[0], a1[1])  # each frame got its own noise

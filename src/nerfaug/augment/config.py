@@ -34,6 +34,11 @@ class AugmentConfig:
     """Per-step translation noise sigma in metres (paper: small noise each time step)."""
     noise_r_deg: float = 0.5
     """Per-step rotation noise sigma in degrees."""
+    reuse_renders: bool = True
+    """Render a pose that repeats over frames (the wrist camera while the object is held, a static camera while it
+    rests) once, and move it to each frame's noisy pose by a depth warp (augment/render_reuse.py; exact with the
+    noise off). 3x faster on objects that fill the wrist view; fidelity against the lab's ground truth unchanged
+    within 0.04 dB and 0.003 IoU (docs/benchmarks/augment_bench.md)."""
     shadow: bool = True
     """Draw a soft contact shadow on the support plane under the novel object."""
     shadow_strength: float = 0.35
@@ -89,6 +94,7 @@ class AugmentConfig:
         return RenderOptions(
             noise_t_m=self.noise_t_m,
             noise_r_rad=math.radians(self.noise_r_deg),
+            reuse_renders=self.reuse_renders,
             shadow=self.shadow,
             shadow_strength=self.shadow_strength,
             jitter=self.jitter,

@@ -10,9 +10,10 @@ import torch
 
 from nerfaug.augment import composite as C
 from nerfaug.augment import model_info
+from nerfaug.augment.render_reuse import noisy_renderer
 from nerfaug.augment.trajectory import camera_poses
 from nerfaug.geometry import pose_chain
-from nerfaug.geometry.se3 import inv_T, make_T
+from nerfaug.geometry.se3 import inv_T, make_T, sample_pose_noise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +31,7 @@ class RenderOptions:
     finger_depth_bias_m: float = 0.008
     pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
     chunk_frames: int = 16
+    reuse_renders: bool = True
     device: str = "cpu"
 
 
@@ -91,8 +93,9 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
     dev = torch.device(opts.device)
     for cam in meta.cameras:
         T_oc = pose_chain.T_obj_cam(T_wo, poses[cam.name])
-        if opts.noise_t_m > 0 or opts.noise_r_rad > 0:
-            T_oc = pose_chain.add_pose_noise(T_oc, rng, opts.noise_t_m, opts.noise_r_rad)
+        noise = np.broadcast_to(np.eye(4), T_oc.shape)
+        if opts.noise_t_m > 0 or opts.noise_r_rad > 0:  # in the object frame, as pose_chain.add_pose_noise
+            noise = sample_pose_noise(rng, len(T_oc), opts.noise_t_m, opts.noise_r_rad)
         bg = cache_entry["object_free"][cam.name]
         occ = cache_entry.get("mask_gripper", {}).get(cam.name)
         occ_depth = cache_entry.get("depth_gripper", {}).get(cam.name)
@@ -101,8 +104,8 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
             bg, occ, occ_depth = _refit_fingers(refit, cam, episode, T_wo, events, poses[cam.name], bg, occ,
                                                 occ_depth, opts)
         frames[cam.name], masks[cam.name] = _render_camera(
-            model, cam.intrinsics, T_oc, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts, jit, dev
-        )
+            model, cam.intrinsics, T_oc, noise, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts,
+            jit, dev)
     return frames, masks
 
 
@@ -113,17 +116,16 @@ def _jitter_factors(rng: np.random.Generator, s: float) -> tuple[float, float, f
     return (1 + s * u[0], 1 + s * u[1], 1 + s * u[2], 0.1 * s * u[3])
 
 
-def _render_camera(model, intr, T_oc, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain, support_z, opts, jit, dev):
+def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain, support_z, opts, jit, dev):
     T = len(T_oc)
+    render = noisy_renderer(model, intr, T_oc, noise, opts.reuse_renders, dev)
     out = np.empty_like(bg_u8)
     mask_out = np.empty(bg_u8.shape[:3], dtype=np.uint8)
     K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float64, device=dev)
     half_xy = model_info.half_extent_xy_m(model)
     for s in range(0, T, opts.chunk_frames):
         e = min(T, s + opts.chunk_frames)
-        with torch.no_grad():
-            rgb, alpha, depth = model.render(intr, torch.tensor(T_oc[s:e], dtype=torch.float32, device=dev))
-        rgb = rgb.to(dev, torch.float32)
+        rgb, alpha, depth = render(np.arange(s, e))
         if gain is not None:  # the light the original object was under in this frame (erase's exposure gain)
             rgb = rgb * torch.as_tensor(np.asarray(gain[s:e], np.float32), device=dev)[:, None, None, None]
         if jit != (1.0, 1.0, 1.0, 0.0):
