@@ -13,7 +13,7 @@ from nerfaug.augment import model_info
 from nerfaug.augment.render_reuse import noisy_renderer
 from nerfaug.augment.trajectory import camera_poses
 from nerfaug.geometry import pose_chain
-from nerfaug.geometry.se3 import inv_T, make_T, sample_pose_noise
+from nerfaug.geometry.se3 import inv_T, make_T
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,8 +94,8 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
     for cam in meta.cameras:
         T_oc = pose_chain.T_obj_cam(T_wo, poses[cam.name])
         noise = np.broadcast_to(np.eye(4), T_oc.shape)
-        if opts.noise_t_m > 0 or opts.noise_r_rad > 0:  # in the object frame, as pose_chain.add_pose_noise
-            noise = sample_pose_noise(rng, len(T_oc), opts.noise_t_m, opts.noise_r_rad)
+        if opts.noise_t_m > 0 or opts.noise_r_rad > 0:  # the perturbations themselves: noise @ identity
+            noise = pose_chain.add_pose_noise(noise, rng, opts.noise_t_m, opts.noise_r_rad)
         bg = cache_entry["object_free"][cam.name]
         occ = cache_entry.get("mask_gripper", {}).get(cam.name)
         occ_depth = cache_entry.get("depth_gripper", {}).get(cam.name)
