@@ -35,7 +35,9 @@ class DemoConfig:
     trials: int = 10
     """Evaluation trials per policy and object (seeds disjoint from recording)."""
     nerf_seconds: float = 45.0
-    """Training budget per object NeRF."""
+    """Training budget per object NeRF (0 = none: `nerf_steps` alone bounds it)."""
+    nerf_steps: int = 2000
+    """Steps per object NeRF at most."""
     policy_steps: int = 2000
     """Optimizer steps per policy."""
     policy_budget_s: float = 240.0
@@ -58,9 +60,12 @@ class DemoConfig:
             raise ValueError(f"demo: --novel must differ from the task's original object {t.original!r}")
         if self.quick:
             self.episodes, self.trials = min(self.episodes, 3), min(self.trials, 2)
-            self.nerf_seconds, self.policy_steps, self.policy_budget_s = 12.0, 60, 30.0
-        if self.episodes < 1 or self.trials < 1 or self.eval_workers < 0:
-            raise ValueError("demo: --episodes and --trials must be >= 1, --eval-workers >= 0")
+            # Step-bounded NeRFs (repeatable): a 12 s budget stopped anywhere near 30-50 steps, where an object's
+            # solid part may still be a 1 mm speck that erase rightly refuses; 100 steps gave 5-13 cm objects.
+            self.nerf_seconds, self.nerf_steps, self.policy_steps, self.policy_budget_s = 0.0, 100, 60, 30.0
+        if self.episodes < 1 or self.trials < 1 or self.eval_workers < 0 or self.nerf_steps < 1 or self.nerf_seconds < 0:
+            raise ValueError("demo: --episodes, --trials and --nerf-steps must be >= 1, --eval-workers and "
+                             "--nerf-seconds >= 0")
 
 
 def _strip(demos: Path, aug: Path, cam: str, n: int = 6) -> np.ndarray:
@@ -91,7 +96,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         with clock.stage(f"capture {role} ({obj})", (cap / "transforms.json").is_file()):
             lab.capture_object(obj, cap, views, size, lab.capture_depth(cfg.task))
         with clock.stage(f"object NeRF {role} ({obj})", (mdl / "config.json").is_file()):
-            models[role] = lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device)
+            models[role] = lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device, cfg.nerf_steps)
     with clock.stage("erase original", (p["erase"] / "meta.json").is_file()):
         lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device)
     with clock.stage("augment (render + composite)", False):
