@@ -106,7 +106,8 @@ def test_the_fingers_are_redrawn_in_the_static_camera_too(lab):
     pads = (0.05, 0.07)  # a 40-step NeRF is a sliver: a large pad region measures it (see test_pipeline)
     kw = dict(dataset=demos, objects=[novel], erase_cache=cache, shadow=False, pad_half_xz_m=pads)
     plain = DatasetReader(run_augment(AugmentConfig(out=root / "plain", **kw))[0]["out"])
-    fit = DatasetReader(run_augment(AugmentConfig(out=root / "fit", gripper_mjcf=xml, **kw))[0]["out"])
+    fit = DatasetReader(run_augment(AugmentConfig(out=root / "fit", gripper_mjcf=xml, gripper_shadow=False,
+                                                  **kw))[0]["out"])
     m, orig = ObjectModel.load(novel), ObjectModel.load(original)
     pts, pts_o = Fg.solid_points(m), Fg.solid_points(orig)
     ep, entry, a, b = DatasetReader(demos).load(0), EraseCache(cache).load(0), plain.load(0), fit.load(0)

@@ -177,7 +177,7 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
     xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper.xml"))
     plain = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="plain", shadow=False))[0]["out"])
     fit = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="fit", shadow=False, gripper_mjcf=xml,
-                                                 pad_half_xz_m=PADS))[0]["out"])
+                                         pad_half_xz_m=PADS, gripper_shadow=False))[0]["out"])
     assert fit.meta.extra["provenance"]["gripper_mjcf"]["path"] == str(xml.resolve())
     m, cam = ObjectModel.load(model), fit.meta.cameras[0]
     pts = Fg.solid_points(m)
@@ -200,6 +200,35 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
         assert (b.frames["wrist"][ts] != a.frames["wrist"][ts]).any(axis=-1).mean() > 0.01
     assert moved > 10  # the sliver is narrower than the orange juice: the fingers close further in every grasp
     r.close()
+
+
+def test_the_gripper_shadow_only_darkens_the_drawn_object(lab):
+    """With the MJCF's key light, pixels of the novel object under the gripper are scaled by one darkness per
+    episode (measured on the table beside the object), and nothing else in the frame changes."""
+    from nerfaug.sim.commands import GripperMJCFConfig, run_gripper_mjcf
+
+    root, demos, model, cache = lab
+    xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper_sh.xml"))
+    kw = dict(shadow=False, gripper_mjcf=xml, pad_half_xz_m=PADS)
+    lit = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="lit", gripper_shadow=False, **kw))[0]["out"])
+    sh = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="sh", **kw))[0]["out"])
+    assert sh.meta.extra["provenance"]["options"]["gripper_shadow"]
+    darker = 0
+    for i in sh.indices:
+        a, b = lit.load(i), sh.load(i)
+        m = b.extras["mask_novel_wrist"]
+        np.testing.assert_array_equal(m, a.extras["mask_novel_wrist"])
+        np.testing.assert_array_equal(b.frames["wrist"][m == 0], a.frames["wrist"][m == 0])
+        fa, fb = a.frames["wrist"].astype(int), b.frames["wrist"].astype(int)
+        assert (fb <= fa + 1).all()  # a shadow never brightens
+        solid = (m == 255) & (fa.sum(-1) > 60)
+        ratio = (fb.sum(-1) + 1.5)[solid] / (fa.sum(-1) + 1.5)[solid]
+        shaded = ratio < 0.97
+        darker += int(shaded.sum())
+        if shaded.sum() > 20:  # one darkness per episode: the shaded pixels share one ratio (up to rounding)
+            assert 0.2 <= np.median(ratio[shaded]) < 0.95
+            assert np.abs(ratio[shaded] - np.median(ratio[shaded])).mean() < 0.05
+    assert darker > 100
 
 
 def test_render_reuse_matches_per_frame_renders(lab):

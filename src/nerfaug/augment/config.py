@@ -61,6 +61,10 @@ class AugmentConfig:
     segment/gripper_render.py). Given, the fingers are redrawn in every camera, closed on the novel object: at its
     width across the pads while held, where the demo shows them at the original's (a 2 cm butter held between
     fingers open at a 6 cm can otherwise). Not given: the demo's fingers stay."""
+    gripper_shadow: bool = True
+    """With --gripper-mjcf and a shadow-casting light in it (the lab's MJCF has the lab's key light): darken the
+    novel object where the gripper stands between it and that light, by the shadow's darkness measured on the
+    table beside the object in each episode (augment/gripper_shadow.py)."""
     pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
     """Half sizes of a finger pad (along the gripper's x, and z = the approach) in metres: the novel object's width
     is measured between the pads, over this region about the tool centre point (the lab's pads)."""
@@ -103,5 +107,6 @@ class AugmentConfig:
             original_height_m=self.original_height_m or None,
             finger_depth_bias_m=self.finger_depth_bias_m,
             pad_half_xz_m=tuple(self.pad_half_xz_m),
+            gripper_shadow=self.gripper_shadow,
             device=self.device,
         )

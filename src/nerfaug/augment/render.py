@@ -32,6 +32,7 @@ class RenderOptions:
     pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
     chunk_frames: int = 16
     reuse_renders: bool = True
+    gripper_shadow: bool = True
     device: str = "cpu"
 
 
@@ -65,6 +66,20 @@ def episode_seed(noise_seed: int, episode_index: int, object_name: str) -> int:
     return int(np.random.SeedSequence([noise_seed, episode_index, sum(map(ord, object_name))]).generate_state(1)[0])
 
 
+@dataclasses.dataclass(frozen=True)
+class CastShadow:
+    """The gripper's shadow on the novel object in one episode (`augment.gripper_shadow`): the MJCF's light, the
+    gripper's boxes per frame at the novel object's opening (centre [T, G, 3], R [T, G, 3, 3], half [G, 3]) and the
+    shadow's darkness measured on the episode's table."""
+
+    light: tuple
+    boxes: tuple
+    darkness: float
+
+    def boxes_at(self, s: int, e: int) -> tuple:
+        return self.boxes[0][s:e], self.boxes[1][s:e], self.boxes[2]
+
+
 @dataclasses.dataclass
 class FingerRefit:
     """What redrawing the fingers at the novel object's width needs (`augment.fingers`), opened once per worker:
@@ -89,6 +104,9 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         T_wo = align_grasp_height(T_wo, episode.T_world_gripper, events, opts.original_height_m, model_info.height_m(model))
     poses = camera_poses(meta, episode.T_world_gripper)
     jit = _jitter_factors(rng, opts.jitter)
+    w_new = None if refit is None else _novel_opening(refit, episode, T_wo, events, opts)
+    cast = _cast_shadow(refit, meta, episode, T_wo, w_new, cache_entry, poses) if w_new is not None and \
+        opts.gripper_shadow else None
     frames, masks = {}, {}
     dev = torch.device(opts.device)
     for cam in meta.cameras:
@@ -101,11 +119,10 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         occ_depth = cache_entry.get("depth_gripper", {}).get(cam.name)
         gain = cache_entry.get("exposure_gain", {}).get(cam.name) if opts.match_exposure else None
         if refit is not None and cam.name in refit.renderers and occ is not None:
-            bg, occ, occ_depth = _refit_fingers(refit, cam, episode, T_wo, events, poses[cam.name], bg, occ,
-                                                occ_depth, opts)
+            bg, occ, occ_depth = _refit_fingers(refit, cam, episode, w_new, poses[cam.name], bg, occ, occ_depth, opts)
         frames[cam.name], masks[cam.name] = _render_camera(
             model, cam.intrinsics, T_oc, noise, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts,
-            jit, dev)
+            jit, dev, cast)
     return frames, masks
 
 
@@ -116,7 +133,8 @@ def _jitter_factors(rng: np.random.Generator, s: float) -> tuple[float, float, f
     return (1 + s * u[0], 1 + s * u[1], 1 + s * u[2], 0.1 * s * u[3])
 
 
-def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain, support_z, opts, jit, dev):
+def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_depth, gain, support_z, opts, jit, dev,
+                   cast: CastShadow | None = None):
     T = len(T_oc)
     render = noisy_renderer(model, intr, T_oc, noise, opts.reuse_renders, dev)
     out = np.empty_like(bg_u8)
@@ -130,6 +148,11 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
             rgb = rgb * torch.as_tensor(np.asarray(gain[s:e], np.float32), device=dev)[:, None, None, None]
         if jit != (1.0, 1.0, 1.0, 0.0):
             rgb = C.color_jitter(rgb, *jit)
+        if cast is not None:
+            from nerfaug.augment.gripper_shadow import shade
+
+            rgb = rgb * shade(depth.to(dev), alpha.to(dev), torch.tensor(T_wc[s:e], dtype=torch.float32, device=dev),
+                              K_inv.float(), cast.light, cast.boxes_at(s, e), cast.darkness)[..., None]
         bg = torch.from_numpy(bg_u8[s:e]).to(dev).float() / 255.0
         occ = None if occ_u8 is None else torch.from_numpy(occ_u8[s:e]).to(dev).float() / 255.0
         if occ is not None and occ_depth is not None:
@@ -145,17 +168,56 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
     return out, mask_out
 
 
-def _refit_fingers(refit: FingerRefit, cam, episode, T_wo, events, T_wc, bg, occ, occ_depth, opts):
-    """The demo's fingers moved to the novel object's width in the frames where the two openings differ."""
+def _novel_opening(refit: FingerRefit, episode, T_wo, events, opts) -> np.ndarray:
+    """The gripper's opening [T] (metres) with the fingers closed on the novel object while it is held."""
     from nerfaug.augment import fingers as Fg
 
-    w = np.asarray(episode.gripper_opening, np.float64)
     px, pz = opts.pad_half_xz_m
     width = lambda T_go: Fg.grasp_width_m(refit.points_obj, T_go, px, pz, refit.cell_m)  # noqa: E731
     ref = None
     if refit.points_original is not None:
         ref = lambda T_go: Fg.grasp_width_m(refit.points_original, T_go, px, pz, refit.cell_original_m)  # noqa: E731
-    w_new = Fg.novel_opening(w, events, episode.T_world_gripper, T_wo, width, ref)
+    return Fg.novel_opening(np.asarray(episode.gripper_opening, np.float64), events, episode.T_world_gripper, T_wo,
+                            width, ref)
+
+
+def _cast_shadow(refit: FingerRefit, meta, episode, T_wo, w_new, cache_entry, poses) -> CastShadow | None:
+    """The gripper's shadow for this episode, or None: no shadow-casting light in the MJCF, or too little of the
+    table beside the object in the gripper's shadow (or out of it) to measure its darkness."""
+    from nerfaug.augment import gripper_shadow as GS
+
+    r = next(iter(refit.renderers.values()))
+    light = r.shadow_light()
+    if light is None:
+        return None
+    T_wg = np.asarray(episode.T_world_gripper, np.float64)
+    # The darkness from every 4th frame while the object still rests where it started (the table about it is then
+    # table, not a chest or a shelf it is carried over); a constant of the light, cheap to pool.
+    at_rest = np.linalg.norm(T_wo[:, :3, 3] - T_wo[:1, :3, 3], axis=1) < 0.005
+    ts = np.flatnonzero(at_rest)[::4]
+    if not len(ts):
+        return None
+    boxes = r.geom_boxes(T_wg[ts], np.asarray(episode.gripper_opening, np.float64)[ts])  # the demo's real gripper
+    shaded, lit = [], []
+    for cam in meta.cameras:
+        mask = cache_entry["mask_object"][cam.name][ts] > 0
+        grip = cache_entry.get("mask_gripper", {}).get(cam.name)
+        exclude = np.stack([cv2.dilate(m.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0 for m in mask])
+        if grip is not None:
+            exclude |= grip[ts] > 0
+        sh, li = GS.table_samples(cache_entry["object_free"][cam.name][ts], exclude, poses[cam.name][ts],
+                                  np.linalg.inv(cam.intrinsics.K), T_wo[ts, :2, 3], meta.support_z, light, boxes)
+        shaded.append(sh)
+        lit.append(li)
+    k = GS.darkness(torch.cat(shaded), torch.cat(lit))
+    return None if k is None else CastShadow(light, r.geom_boxes(T_wg, w_new), k)
+
+
+def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts):
+    """The demo's fingers moved to the novel object's width (w_new) in the frames where the two openings differ."""
+    from nerfaug.augment import fingers as Fg
+
+    w = np.asarray(episode.gripper_opening, np.float64)
     ts = np.nonzero(np.abs(w_new - w) > 5e-4)[0]
     if not len(ts):
         return bg, occ, occ_depth

@@ -84,6 +84,7 @@ class GripperRenderer:
         if mount == "wrist":
             self._pose(np.eye(4), spec.max_opening_m)
             _check_mount(self.data, cam, T_mount, spec.path)
+        self._castshadow = m.light_castshadow.copy()  # the MJCF's, for shadow_light
         m.light_castshadow[:] = 0
         self._cams = CameraRenderer(m, {self.camera: intr})
 
@@ -112,6 +113,29 @@ class GripperRenderer:
             if colour:
                 rgb[t] = cams.rgb(self.data, self.camera)
         return mask, rgb, z
+
+    def geom_boxes(self, T_world_gripper: np.ndarray, opening: np.ndarray):
+        """Every gripper geom as a posed box per frame: (centre [T, G, 3], axes R [T, G, 3, 3], half sizes [G, 3]),
+        world frame. MuJoCo's geom_aabb is each geom's box in its own frame (a cylinder's or a mesh's bounding box)."""
+        m, d, g = self.model, self.data, self._robot_geoms
+        aabb = m.geom_aabb[g]
+        centre, R = np.zeros((len(opening), len(g), 3)), np.zeros((len(opening), len(g), 3, 3))
+        for t in range(len(opening)):
+            self._pose(np.asarray(T_world_gripper[t], np.float64), float(opening[t]))
+            R[t] = d.geom_xmat[g].reshape(-1, 3, 3)
+            centre[t] = d.geom_xpos[g] + np.einsum("gij,gj->gi", R[t], aabb[:, :3])
+        return centre, R, aabb[:, 3:].copy()
+
+    def shadow_light(self):
+        """The MJCF's first shadow-casting light: (position [3], False) or (direction of travel [3], True) for a
+        directional one, world frame; None without one. Lights hang in the world body (not on the gripper)."""
+        m = self.model
+        for i in range(m.nlight):
+            if self._castshadow[i] and m.light_bodyid[i] == 0:
+                directional = bool(m.light_type[i] == self._mj.mjtLightType.mjLIGHT_DIRECTIONAL) \
+                    if hasattr(m, "light_type") else bool(m.light_directional[i])
+                return (m.light_dir0[i].copy() if directional else m.light_pos0[i].copy()), directional
+        return None
 
     def close(self) -> None:
         self._cams.close()

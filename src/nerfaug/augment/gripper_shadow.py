@@ -1,0 +1,118 @@
+"""The gripper's cast shadow on the novel object (beyond the paper).
+
+The object NeRF learned the novel object under the capture's open light; in a demo the gripper hangs over the
+object and the room's main light throws the gripper's shadow onto it (in the lab's wrist view the held soup can
+reads 0.6x its model's brightness; with the light's shadow switched off, 0.95x). The original object's exposure
+gain cannot carry this over: a tall narrow original stays lit where a wide squat novel object is shaded.
+
+With the gripper's MJCF (posed per frame at the demo's T_world_gripper and the novel object's opening) and its
+shadow-casting light, each drawn pixel's surface point (from the render's depth) is tested for the gripper
+between it and the light: a segment against every gripper geom's box (`mujoco`'s geom_aabb, posed; a slab test).
+Shadowed pixels are scaled by the shadow's darkness, measured per episode on the table in the object-free
+frames, where the real gripper's shadow lies: median luminance of table pixels the same test shades over that of
+those it leaves lit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from nerfaug.augment.composite import plane_hits
+
+MIN_TABLE_PX = 300  # shaded and lit table pixels each needed to measure the darkness
+DARKNESS_RANGE = (0.2, 1.0)
+TABLE_RADIUS_M = 0.15
+_LUMA = np.array([0.299, 0.587, 0.114], np.float32)
+
+
+def segment_blocked(P: torch.Tensor, light: torch.Tensor, directional: bool, centre: torch.Tensor, R: torch.Tensor,
+                    half: torch.Tensor) -> torch.Tensor:
+    """Does any box lie between each point and the light? -> bool [N].
+
+    P [N, 3] world points; light [3]: a point light's position, or for a directional light the direction the
+    light travels (the segment then runs 10 m from P towards where it comes from); boxes: centre [G, 3], axes
+    R [G, 3, 3] (columns = the box's axes in world), half sizes [G, 3]. A slab test in each box's frame, all boxes
+    by one matrix product; hits within 0.1 mm of P (its own surface) do not count."""
+    G = centre.shape[0]
+    R_all = R.permute(1, 0, 2).reshape(3, 3 * G)  # x @ R_all = every box's local axes of x at once
+    PR = (P @ R_all).view(-1, G, 3)
+    o = PR - torch.einsum("gi,gij->gj", centre, R)
+    if directional:
+        v = -light / light.norm() * 10.0
+        d = (v @ R_all).view(1, G, 3).expand_as(o)
+        length = torch.full((P.shape[0], 1), 10.0, dtype=P.dtype, device=P.device)
+    else:
+        d = (light @ R_all).view(1, G, 3) - PR
+        length = (light - P).norm(dim=-1, keepdim=True)
+    d = torch.where(d.abs() < 1e-12, torch.full_like(d, 1e-12), d)
+    t1, t2 = (-half - o) / d, (half - o) / d
+    t_in = torch.minimum(t1, t2).amax(-1)
+    t_out = torch.maximum(t1, t2).amin(-1)
+    hit = (t_out >= torch.maximum(t_in, 1e-4 / length)) & (t_in <= 1.0)
+    return hit.any(-1)
+
+
+def surface_points(pix: torch.Tensor, depth: torch.Tensor, T_world_cam: torch.Tensor, K_inv: torch.Tensor) -> torch.Tensor:
+    """Pixels (u, v) [N, 2] (centres at +0.5, as geometry.camera) at z-depths [N] -> world points [N, 3]."""
+    ray = torch.cat([pix, torch.ones_like(pix[:, :1])], -1) @ K_inv.T.to(pix.dtype)  # z = 1
+    return (ray * depth[:, None]) @ T_world_cam[:3, :3].T.to(pix.dtype) + T_world_cam[:3, 3].to(pix.dtype)
+
+
+def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K_inv: torch.Tensor, light,
+          boxes, darkness: float) -> torch.Tensor:
+    """Per-pixel factor [B, H, W]: `darkness` where the drawn surface (alpha > 0) is in the gripper's shadow, else 1.
+
+    light: (position or direction [3], directional bool); boxes: (centre [B, G, 3], R [B, G, 3, 3], half [G, 3])."""
+    out = torch.ones_like(depth)
+    drawn = (alpha > 0) & (depth > 0)
+    if darkness >= 1.0 or not bool(drawn.any()):
+        return out
+    W = depth.shape[2]
+    pos = torch.as_tensor(light[0], dtype=depth.dtype, device=depth.device)
+    c, R, h = (torch.as_tensor(x, dtype=depth.dtype, device=depth.device) for x in boxes)
+    for b in range(depth.shape[0]):  # per frame: only its drawn pixels
+        idx = torch.nonzero(drawn[b].reshape(-1)).squeeze(-1)
+        if not idx.numel():
+            continue
+        pix = torch.stack([idx % W, idx // W], -1).to(depth.dtype) + 0.5
+        P = surface_points(pix, depth[b].reshape(-1)[idx], T_world_cam[b], K_inv)
+        hit = segment_blocked(P, pos, light[1], c[b], R[b], h)
+        out[b].view(-1)[idx[hit]] = darkness
+    return out
+
+
+def table_samples(frames_u8: np.ndarray, exclude: np.ndarray, T_world_cam: np.ndarray, K_inv: np.ndarray,
+                  xy_obj: np.ndarray, support_z: float, light, boxes, stride: int = 0):
+    """Luminance of table pixels in object-free frames that the gripper shades, and of those it leaves lit -> two
+    float tensors (pooled by the caller over cameras, see `darkness`).
+
+    frames_u8 [B, H, W, 3]; exclude [B, H, W] bool (the erased object, the gripper); xy_obj [B, 2] the object's
+    position (only table points within TABLE_RADIUS_M of it: the same light, no far clutter); boxes as `shade`
+    for these B frames; every `stride`-th pixel row and column (0: about 64 samples across the width)."""
+    B, H, W = exclude.shape
+    stride = stride or max(1, W // 64)
+    pts, valid = plane_hits(torch.as_tensor(K_inv, dtype=torch.float32),
+                            torch.as_tensor(T_world_cam, dtype=torch.float32), H, W, support_z)
+    pts, valid = pts[:, ::stride, ::stride], valid[:, ::stride, ::stride]
+    near = (pts[..., :2] - torch.as_tensor(xy_obj, dtype=torch.float32)[:, None, None]).norm(dim=-1) < TABLE_RADIUS_M
+    use = valid & near & ~torch.as_tensor(exclude[:, ::stride, ::stride])
+    lum = torch.as_tensor(frames_u8[:, ::stride, ::stride].astype(np.float32) @ _LUMA)
+    pos = torch.as_tensor(light[0], dtype=torch.float32)
+    c, R, h = (torch.as_tensor(x, dtype=torch.float32) for x in boxes)
+    shaded, lit = [torch.zeros(0)], [torch.zeros(0)]
+    for b in range(B):
+        idx = torch.nonzero(use[b].reshape(-1)).squeeze(-1)
+        if idx.numel():
+            hit = segment_blocked(pts[b].reshape(-1, 3)[idx], pos, light[1], c[b], R[b], h)
+            y = lum[b].reshape(-1)[idx]
+            shaded.append(y[hit])
+            lit.append(y[~hit])
+    return torch.cat(shaded), torch.cat(lit)
+
+
+def darkness(shaded: torch.Tensor, lit: torch.Tensor) -> float | None:
+    """Median shaded over median lit luminance, clipped to DARKNESS_RANGE; None with under MIN_TABLE_PX of either."""
+    if shaded.numel() < MIN_TABLE_PX or lit.numel() < MIN_TABLE_PX:
+        return None
+    return float(np.clip(float((shaded.median() + 1.0) / (lit.median() + 1.0)), *DARKNESS_RANGE))

@@ -1,0 +1,103 @@
+"""The gripper's cast shadow: the segment-box test against hand-derived cases and a brute-force march, the shading
+of a plane under a box, and the darkness measured on a table whose shadow is drawn analytically."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from nerfaug.augment import gripper_shadow as GS
+from nerfaug.geometry.camera import Intrinsics
+
+
+def _box(centre, half, yaw=0.0):
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    return (torch.tensor([centre], dtype=torch.float64), R[None], torch.tensor([half], dtype=torch.float64))
+
+
+def _blocked(points, light, box, directional=False):
+    P = torch.tensor(points, dtype=torch.float64)
+    return GS.segment_blocked(P, torch.tensor(light, dtype=torch.float64), directional, *box).tolist()
+
+
+def test_a_box_between_point_and_light_blocks_it_and_nothing_else_does():
+    box = _box((0.0, 0.0, 1.0), (0.1, 0.1, 0.1))
+    # under the box | beside it (the segment to the light at x = 0.5 (1 - z / 2) passes x = 0.25 > 0.1 at z = 1)
+    # | above the box (between it and the light) | on the box's top face (its own surface does not count)
+    assert _blocked([(0, 0, 0), (0.5, 0, 0), (0, 0, 1.5), (0, 0, 1.1)], (0, 0, 2), box) == [True, False, False, False]
+    assert _blocked([(0, 0, 0)], (0, 0, 0.5), box) == [False]  # the light below the box: the segment ends first
+    # a directional light travelling straight down: only what lies under the box's footprint
+    assert _blocked([(0, 0, 0), (0.2, 0, 0), (0.09, -0.09, -3)], (0, 0, -1), box, directional=True) == [True, False, True]
+
+
+def test_a_turned_box_shades_along_its_own_axes():
+    box = _box((0.0, 0.0, 1.0), (0.1, 0.01, 0.1), yaw=math.pi / 4)  # long axis along (1, 1) / sqrt 2
+    assert _blocked([(0.05, 0.05, 0), (0.05, -0.05, 0)], (0, 0, 10), box, directional=False) == [True, False]
+
+
+def test_the_slab_test_agrees_with_marching_the_segment():
+    rng = np.random.default_rng(0)
+    N, G = 400, 3
+    centre = torch.tensor(rng.uniform(-0.2, 0.2, (G, 3)) + [0, 0, 0.6])
+    R = torch.stack([torch.linalg.qr(torch.tensor(rng.normal(size=(3, 3))))[0] for _ in range(G)])
+    half = torch.tensor(rng.uniform(0.02, 0.12, (G, 3)))
+    P = torch.tensor(rng.uniform(-0.4, 0.4, (N, 3)) * [1, 1, 0.3])
+    light = torch.tensor([0.3, -0.2, 2.0], dtype=torch.float64)
+    got = GS.segment_blocked(P, light, False, centre, R, half)
+    s = torch.linspace(1e-3, 1.0, 4000, dtype=torch.float64)
+    x = P[:, None, :] + s[None, :, None] * (light - P)[:, None, :]  # [N, S, 3]
+    local = torch.einsum("gji,nsgj->nsgi", R, x[:, :, None, :] - centre[None, None])
+    want = (local.abs() <= half).all(-1).any(-1).any(-1)
+    assert got.sum() > 20 and (~got).sum() > 20
+    assert (got == want).float().mean() > 0.99  # the march misses grazing hits thinner than its step
+
+
+def test_a_plane_under_a_box_is_shaded_exactly_below_it():
+    intr = Intrinsics(64, 64, 100.0, 100.0, 32.0, 32.0)
+    T_world_cam = torch.eye(4, dtype=torch.float32)[None]  # looking down +z: the plane z = 1 is the "table"
+    T_world_cam[0, 1, 1] = T_world_cam[0, 2, 2] = -1.0  # camera at the origin looking down -z
+    T_world_cam[0, 2, 3] = 1.0
+    depth = torch.full((1, 64, 64), 1.0)
+    alpha = torch.ones(1, 64, 64)
+    alpha[0, :, :4] = 0.0  # not drawn: left alone
+    c, R, h = _box((0.0, 0.0, 0.5), (0.1, 0.1, 0.05))
+    box = (c[None].float(), R[None].float(), h.float())  # frame 0's boxes
+    K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float32)
+    f = GS.shade(depth, alpha, T_world_cam, K_inv, ((0.0, 0.0, 5.0), False), box, 0.4)[0]
+    v, u = torch.meshgrid(torch.arange(64.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
+    P = GS.surface_points(torch.stack([u, v], -1).reshape(-1, 2), depth.reshape(-1), T_world_cam[0], K_inv).view(64, 64, 3)
+    assert torch.allclose(P[..., 2], torch.zeros(64, 64), atol=1e-6)  # the plane z = 0 in the world
+    # the shadow of a 0.1 m half-wide box 0.45 m up, light at 5 m: |x|, |y| < 0.1 * 5 / 4.45 on the plane
+    edge = 0.1 * 5 / 4.45
+    inside = (P[..., 0].abs() < edge - 0.01) & (P[..., 1].abs() < edge - 0.01)
+    outside = (P[..., 0].abs() > edge + 0.01) | (P[..., 1].abs() > edge + 0.01)
+    assert inside.sum() > 100 and outside.sum() > 100
+    assert (f[inside] == 0.4).all() and (f[outside] == 1.0).all()
+    assert (f[:, :4] == 1.0).all()
+
+
+def test_the_darkness_is_read_off_a_table_shadow():
+    intr = Intrinsics(96, 96, 70.0, 70.0, 48.0, 48.0)
+    T_world_cam = np.eye(4)
+    T_world_cam[1, 1] = T_world_cam[2, 2] = -1.0
+    T_world_cam[2, 3] = 0.5  # 0.5 m above the table z = 0, looking down
+    K_inv = np.linalg.inv(intr.K)
+    light = ((0.0, 0.0, 10.0), False)
+    c, R, h = _box((0.0, 0.0, 0.2), (0.08, 0.08, 0.01))
+    box = (c[None].numpy(), R[None].numpy(), h.numpy())
+    # the frame: 200 grey, 100 in the box's shadow (|x|, |y| < 0.08 * 10 / 9.79 on the table)
+    from nerfaug.augment.composite import plane_hits
+
+    pts, _ = plane_hits(torch.tensor(K_inv), torch.tensor(T_world_cam)[None], 96, 96, 0.0)
+    edge = 0.08 * 10 / 9.79
+    shadow = ((pts[0, ..., 0].abs() < edge) & (pts[0, ..., 1].abs() < edge)).numpy()
+    frame = np.where(shadow[..., None], 100, 200).astype(np.uint8).repeat(3, -1)[None]
+    none = np.zeros((1, 96, 96), bool)
+    sh, li = GS.table_samples(frame, none, T_world_cam[None], K_inv, np.zeros((1, 2)), 0.0, light, box, stride=1)
+    assert GS.darkness(sh, li) == pytest.approx(101 / 201, abs=0.01)
+    sh, li = GS.table_samples(frame, ~none, T_world_cam[None], K_inv, np.zeros((1, 2)), 0.0, light, box, stride=1)
+    assert GS.darkness(sh, li) is None  # everything excluded: nothing to measure
