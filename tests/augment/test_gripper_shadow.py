@@ -101,3 +101,23 @@ def test_the_darkness_is_read_off_a_table_shadow():
     assert GS.darkness(sh, li) == pytest.approx(101 / 201, abs=0.01)
     sh, li = GS.table_samples(frame, ~none, T_world_cam[None], K_inv, np.zeros((1, 2)), 0.0, light, box, stride=1)
     assert GS.darkness(sh, li) is None  # everything excluded: nothing to measure
+
+
+def test_a_face_turned_from_the_light_darkens_less():
+    """Light straight down, darkness 0.4 on the table: a plane tilted 60 deg had half the table's direct share,
+    so in shadow it keeps 1 / (1 + (1 / 0.4 - 1) * cos 60) = 0.571 of its brightness (hand-derived)."""
+    intr = Intrinsics(48, 48, 100.0, 100.0, 24.0, 24.0)
+    T_world_cam = torch.eye(4, dtype=torch.float64)[None]
+    T_world_cam[0, 1, 1] = T_world_cam[0, 2, 2] = -1.0
+    T_world_cam[0, 2, 3] = 1.0  # 1 m up, looking down -z
+    u = torch.arange(48, dtype=torch.float64) + 0.5
+    x_n = ((u - 24.0) / 100.0)[None, :].expand(48, 48)
+    depth = (1.0 / (1.0 + math.sqrt(3.0) * x_n))[None]  # the plane z = sqrt(3) x: normal 60 deg from +z
+    c, R, h = _box((0.0, 0.0, 2.0), (5.0, 5.0, 0.1))  # above everything: all in shadow
+    K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float64)
+    alpha = torch.ones_like(depth)
+    alpha[0, :, :4] = 0.0
+    f = GS.shade(depth, alpha, T_world_cam, K_inv, ((0.0, 0.0, -1.0), True), (c[None], R[None], h), 0.4)[0]
+    assert f[:, 8:].numpy() == pytest.approx(1 / (1 + 1.5 * 0.5), abs=1e-3)
+    assert (f[:, :4] == 1.0).all()  # not drawn
+    assert (f[:, 4] == 0.4).all()  # a neighbour not drawn: no normal, the table's darkness

@@ -216,6 +216,9 @@ def test_the_gripper_shadow_only_darkens_the_drawn_object(lab):
     darker = 0
     for i in sh.indices:
         a, b = lit.load(i), sh.load(i)
+        assert "gripper_shadow_darkness" not in a.extras
+        k = float(b.extras["gripper_shadow_darkness"][0])  # measured on the table, recorded per episode
+        assert 0.2 <= k < 0.95
         m = b.extras["mask_novel_wrist"]
         np.testing.assert_array_equal(m, a.extras["mask_novel_wrist"])
         np.testing.assert_array_equal(b.frames["wrist"][m == 0], a.frames["wrist"][m == 0])
@@ -225,9 +228,8 @@ def test_the_gripper_shadow_only_darkens_the_drawn_object(lab):
         ratio = (fb.sum(-1) + 1.5)[solid] / (fa.sum(-1) + 1.5)[solid]
         shaded = ratio < 0.97
         darker += int(shaded.sum())
-        if shaded.sum() > 20:  # one darkness per episode: the shaded pixels share one ratio (up to rounding)
-            assert 0.2 <= np.median(ratio[shaded]) < 0.95
-            assert np.abs(ratio[shaded] - np.median(ratio[shaded])).mean() < 0.05
+        if shaded.sum() > 20:  # the shaded pixels are scaled by that darkness (up to rounding)
+            assert np.median(ratio[shaded]) == pytest.approx(k, abs=0.03)
     assert darker > 100
 
 

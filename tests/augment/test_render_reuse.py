@@ -31,7 +31,7 @@ def _pattern():
 
 def test_identity_warp_returns_the_render():
     rgb, alpha, depth = _pattern()
-    c, a, d = warp_render(rgb, alpha, depth, INTR.K, np.eye(4)[None])
+    c, a, d = warp_render(rgb, alpha, depth, INTR, np.eye(4)[None])
     torch.testing.assert_close(a[0], alpha)
     torch.testing.assert_close(d[0], depth)
     m = alpha > 0
@@ -42,7 +42,7 @@ def test_a_sideways_camera_shifts_a_plane_by_f_dx_over_z():
     """A plane at z = 0.5 m, the target camera 2.5 cm to the right of camera 0 (in camera 0's frame): the image
     moves left by f * dx / z = 40 * 0.025 / 0.5 = 2 px, exactly, so bilinear sampling lands on pixel centres."""
     rgb, alpha, depth = _pattern()
-    c, a, d = warp_render(rgb, alpha, depth, INTR.K, make_T(np.eye(3), [0.025, 0.0, 0.0])[None])
+    c, a, d = warp_render(rgb, alpha, depth, INTR, make_T(np.eye(3), [0.025, 0.0, 0.0])[None])
     torch.testing.assert_close(a[0, :, :-2], alpha[:, 2:])
     torch.testing.assert_close(c[0, 6:18, 6:22], rgb[6:18, 8:24])
     torch.testing.assert_close(d[0, 6:18, 6:22], depth[6:18, 8:24])

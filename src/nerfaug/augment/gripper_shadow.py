@@ -9,14 +9,16 @@ With the gripper's MJCF (posed per frame at the demo's T_world_gripper and the n
 shadow-casting light, each drawn pixel's surface point (from the render's depth) is tested for the gripper
 between it and the light: a segment against every gripper geom's box (`mujoco`'s geom_aabb, posed; a slab test).
 Shadowed pixels are scaled by the shadow's darkness, measured per episode on the table in the object-free
-frames, where the real gripper's shadow lies: median luminance of table pixels the same test shades over that of
-those it leaves lit.
+frames, where the real gripper's shadow lies (median luminance of table pixels the same test shades over that of
+those it leaves lit), and carried to the surface's own orientation (a face turned from the light loses less).
+World +z is up (the support plane's normal), as everywhere in nerfaug.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from nerfaug.augment.composite import plane_hits
 
@@ -61,25 +63,61 @@ def surface_points(pix: torch.Tensor, depth: torch.Tensor, T_world_cam: torch.Te
 
 def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K_inv: torch.Tensor, light,
           boxes, darkness: float) -> torch.Tensor:
-    """Per-pixel factor [B, H, W]: `darkness` where the drawn surface (alpha > 0) is in the gripper's shadow, else 1.
+    """Per-pixel factor [B, H, W]: < 1 where the drawn surface (alpha > 0) is in the gripper's shadow, else 1.
 
-    light: (position or direction [3], directional bool); boxes: (centre [B, G, 3], R [B, G, 3, 3], half [G, 3])."""
+    The shadow takes away the light's direct share. On the table (normal +z) that leaves `darkness`; a surface
+    turned from the light (normal n, unit vector l to the light) had a smaller share: with brightness
+    ambient + direct * max(0, n.l), the factor is 1 / (1 + r max(0, n.l)), r = (1 / darkness - 1) / l_z, so the top
+    of an object darkens as the table does and a side face far less. Normals from the depth map (`_normals`);
+    pixels without one take `darkness`. light: (position or direction [3], directional bool); boxes: (centre
+    [B, G, 3], R [B, G, 3, 3], half [G, 3])."""
     out = torch.ones_like(depth)
     drawn = (alpha > 0) & (depth > 0)
     if darkness >= 1.0 or not bool(drawn.any()):
         return out
-    W = depth.shape[2]
-    pos = torch.as_tensor(light[0], dtype=depth.dtype, device=depth.device)
-    c, R, h = (torch.as_tensor(x, dtype=depth.dtype, device=depth.device) for x in boxes)
-    for b in range(depth.shape[0]):  # per frame: only its drawn pixels
+    B, H, W = depth.shape
+    dt, dev = depth.dtype, depth.device
+    src = torch.as_tensor(light[0], dtype=dt, device=dev)
+    c, R, h = (torch.as_tensor(x, dtype=dt, device=dev) for x in boxes)
+    v, u = torch.meshgrid(torch.arange(H, device=dev, dtype=dt) + 0.5, torch.arange(W, device=dev, dtype=dt) + 0.5,
+                          indexing="ij")
+    pix = torch.stack([u, v], -1).reshape(-1, 2)
+    for b in range(B):  # per frame: the shadow test on its drawn pixels only
         idx = torch.nonzero(drawn[b].reshape(-1)).squeeze(-1)
         if not idx.numel():
             continue
-        pix = torch.stack([idx % W, idx // W], -1).to(depth.dtype) + 0.5
-        P = surface_points(pix, depth[b].reshape(-1)[idx], T_world_cam[b], K_inv)
-        hit = segment_blocked(P, pos, light[1], c[b], R[b], h)
-        out[b].view(-1)[idx[hit]] = darkness
+        P = surface_points(pix, depth[b].reshape(-1), T_world_cam[b], K_inv).view(H, W, 3)
+        hit = idx[segment_blocked(P.view(-1, 3)[idx], src, light[1], c[b], R[b], h)]
+        if not hit.numel():
+            continue
+        n, ok = _normals(P, depth[b], drawn[b], T_world_cam[b, :3, 3].to(dt))
+        to_light = -src / src.norm() if light[1] else src - P.view(-1, 3)[hit]
+        to_light = to_light / to_light.norm(dim=-1, keepdim=True)
+        r = (1.0 / darkness - 1.0) / to_light[..., 2].clamp_min(0.1)
+        ndl = (n.view(-1, 3)[hit] * to_light).sum(-1).clamp_min(0.0)
+        out[b].view(-1)[hit] = torch.where(ok.view(-1)[hit], 1.0 / (1.0 + r * ndl), torch.full_like(ndl, darkness))
     return out
+
+
+def _normals(P: torch.Tensor, depth: torch.Tensor, drawn: torch.Tensor, cam_pos: torch.Tensor, step: int = 2,
+             max_jump: float = 0.1):
+    """Unit normals [H, W, 3] of a depth map's world points P [H, W, 3], facing the camera, from central differences
+    over `step` pixels (smooths the NeRF's depth noise), and where they are valid [H, W]: all four neighbours drawn
+    and their depths within `max_jump` of each other, relative (not across a silhouette or a step)."""
+    pad = lambda x: F.pad(x.permute(2, 0, 1)[None], (step,) * 4, mode="replicate")[0].permute(1, 2, 0)  # noqa: E731
+    Pp = pad(P)
+    zp = pad(torch.where(drawn, depth, torch.zeros_like(depth))[..., None])[..., 0]
+    s2 = 2 * step
+    dx, dy = Pp[step:-step, s2:] - Pp[step:-step, :-s2], Pp[s2:, step:-step] - Pp[:-s2, step:-step]
+    zs = [zp[step:-step, s2:], zp[step:-step, :-s2], zp[s2:, step:-step], zp[:-s2, step:-step]]
+    ok = drawn & (torch.stack(zs).amin(0) > 0)
+    ok &= ((zs[0] - zs[1]).abs() < max_jump * depth) & ((zs[2] - zs[3]).abs() < max_jump * depth)
+    n = torch.linalg.cross(dx, dy, dim=-1)
+    length = n.norm(dim=-1, keepdim=True)
+    ok &= length[..., 0] > 1e-12
+    n = n / length.clamp_min(1e-12)
+    n = torch.where(((cam_pos - P) * n).sum(-1, keepdim=True) < 0, -n, n)
+    return n, ok
 
 
 def table_samples(frames_u8: np.ndarray, exclude: np.ndarray, T_world_cam: np.ndarray, K_inv: np.ndarray,
@@ -98,13 +136,13 @@ def table_samples(frames_u8: np.ndarray, exclude: np.ndarray, T_world_cam: np.nd
     near = (pts[..., :2] - torch.as_tensor(xy_obj, dtype=torch.float32)[:, None, None]).norm(dim=-1) < TABLE_RADIUS_M
     use = valid & near & ~torch.as_tensor(exclude[:, ::stride, ::stride])
     lum = torch.as_tensor(frames_u8[:, ::stride, ::stride].astype(np.float32) @ _LUMA)
-    pos = torch.as_tensor(light[0], dtype=torch.float32)
+    src = torch.as_tensor(light[0], dtype=torch.float32)
     c, R, h = (torch.as_tensor(x, dtype=torch.float32) for x in boxes)
     shaded, lit = [torch.zeros(0)], [torch.zeros(0)]
     for b in range(B):
         idx = torch.nonzero(use[b].reshape(-1)).squeeze(-1)
         if idx.numel():
-            hit = segment_blocked(pts[b].reshape(-1, 3)[idx], pos, light[1], c[b], R[b], h)
+            hit = segment_blocked(pts[b].reshape(-1, 3)[idx], src, light[1], c[b], R[b], h)
             y = lum[b].reshape(-1)[idx]
             shaded.append(y[hit])
             lit.append(y[~hit])

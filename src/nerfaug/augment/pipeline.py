@@ -13,6 +13,7 @@ import time
 from concurrent.futures import as_completed
 from pathlib import Path
 
+import numpy as np
 import torch
 
 import nerfaug
@@ -88,10 +89,13 @@ def augment_one(i: int, out_root: str, meta, opts: RenderOptions, cfg: AugmentCo
     entry = cache.load(i)
     if _needs_grasp_but_none(entry.get("grasp_events", []), cfg):
         return {"index": i, "skipped": "no grasp of the object detected in the gripper-opening signal"}
+    info: dict = {}
     frames, masks = render_episode(model, meta, ep, entry, opts, episode_seed(cfg.noise_seed, i, object_name),
-                                   _W.get("refit"))
+                                   _W.get("refit"), info)
     extras = dict(ep.extras)
     extras.update({f"mask_novel_{cam}": m for cam, m in masks.items()})
+    if info.get("gripper_shadow_darkness") is not None:  # per step, as extras are: one value per episode
+        extras["gripper_shadow_darkness"] = np.full(len(ep.actions), info["gripper_shadow_darkness"], np.float32)
     new_ep = dataclasses.replace(ep, frames=frames, extras=extras)
     DatasetWriter(out_root, meta).add(new_ep, index=i)
     return {"index": i, "frames": int(len(ep.actions)), "seconds": time.perf_counter() - t0}

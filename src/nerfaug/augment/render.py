@@ -95,8 +95,9 @@ class FingerRefit:
 
 
 def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions, seed: int,
-                   refit: FingerRefit | None = None) -> tuple[dict, dict]:
-    """-> (frames {cam: uint8 [T, H, W, 3]}, masks {cam: uint8 [T, H, W]} of the drawn novel object)."""
+                   refit: FingerRefit | None = None, info: dict | None = None) -> tuple[dict, dict]:
+    """-> (frames {cam: uint8 [T, H, W, 3]}, masks {cam: uint8 [T, H, W]} of the drawn novel object). `info`, when
+    given, receives what was measured on the way: the gripper shadow's darkness (None: not drawn)."""
     rng = np.random.default_rng(seed)
     T_wo = np.asarray(cache_entry["T_world_obj"], dtype=np.float64)
     events = cache_entry.get("grasp_events", [])
@@ -107,6 +108,8 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
     w_new = None if refit is None else _novel_opening(refit, episode, T_wo, events, opts)
     cast = _cast_shadow(refit, meta, episode, T_wo, w_new, cache_entry, poses) if w_new is not None and \
         opts.gripper_shadow else None
+    if info is not None:
+        info["gripper_shadow_darkness"] = None if cast is None else cast.darkness
     frames, masks = {}, {}
     dev = torch.device(opts.device)
     for cam in meta.cameras:

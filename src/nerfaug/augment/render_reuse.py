@@ -13,7 +13,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from nerfaug.geometry.camera import Intrinsics, rays_cam
 from nerfaug.geometry.se3 import inv_T
+from nerfaug.nerf.render import unpremultiply
 
 POSE_TOL = 1e-6
 """Noise-free poses closer than this (rotation entries, metres) are one pose."""
@@ -30,10 +32,11 @@ def repeated_poses(T: np.ndarray, min_frames: int = 2, tol: float = POSE_TOL) ->
     return [np.nonzero(inverse == g)[0] for g in np.nonzero(counts >= min_frames)[0]]
 
 
-def warp_render(rgb: torch.Tensor, alpha: torch.Tensor, depth: torch.Tensor, K: np.ndarray,
+def warp_render(rgb: torch.Tensor, alpha: torch.Tensor, depth: torch.Tensor, intr: Intrinsics,
                 T_cam0_cam: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One render from camera 0 (rgb [H, W, 3] straight colour, alpha [H, W], z-depth [H, W], 0 = empty) seen from
-    n cameras at T_cam0_cam [n, 4, 4] with the same pinhole K -> rgb [n, H, W, 3], alpha [n, H, W], depth [n, H, W].
+    n cameras at T_cam0_cam [n, 4, 4] with the same pinhole intrinsics -> rgb [n, H, W, 3], alpha [n, H, W],
+    depth [n, H, W].
 
     Each target pixel is back-projected at the depth camera 0 rendered at that pixel (the object's mean depth where
     it rendered nothing), moved into camera 0 and sampled bilinearly (premultiplied; zero outside the image).
@@ -42,10 +45,8 @@ def warp_render(rgb: torch.Tensor, alpha: torch.Tensor, depth: torch.Tensor, K: 
     dev, n = alpha.device, len(T_cam0_cam)
     mean_z = float((depth * alpha).sum() / alpha.sum().clamp_min(1e-6))
     z = torch.where(alpha > 1e-3, depth, torch.full_like(depth, mean_z if mean_z > 0 else 1.0))
-    v, u = torch.meshgrid(torch.arange(H, device=dev, dtype=torch.float32) + 0.5,
-                          torch.arange(W, device=dev, dtype=torch.float32) + 0.5, indexing="ij")
-    K_t = torch.as_tensor(K, dtype=torch.float32, device=dev)
-    x = torch.stack([(u - K_t[0, 2]) / K_t[0, 0] * z, (v - K_t[1, 2]) / K_t[1, 1] * z, z], dim=-1)  # [H, W, 3]
+    x = torch.as_tensor(rays_cam(intr), dtype=torch.float32, device=dev) * z[..., None]  # [H, W, 3]
+    K_t = torch.as_tensor(intr.K, dtype=torch.float32, device=dev)
     M = torch.as_tensor(np.asarray(T_cam0_cam, np.float64), dtype=torch.float32, device=dev)
     p = torch.einsum("nij,hwj->nhwi", M[:, :3, :3], x) + M[:, None, None, :3, 3]  # target points in camera 0
     zc = p[..., 2].clamp_min(1e-6)
@@ -56,11 +57,8 @@ def warp_render(rgb: torch.Tensor, alpha: torch.Tensor, depth: torch.Tensor, K: 
     src = src.permute(2, 0, 1)[None].expand(n, -1, -1, -1)
     out = F.grid_sample(src, grid, mode="bilinear", padding_mode="zeros", align_corners=False).permute(0, 2, 3, 1)
     a = out[..., 3].clamp(0, 1)
-    keep = a > 1e-6
-    safe = a.clamp_min(1e-6)
-    rgb_o = torch.where(keep[..., None], (out[..., :3] / safe[..., None]).clamp(0, 1), torch.zeros_like(out[..., :3]))
-    depth_o = torch.where(keep, out[..., 4] / safe, torch.zeros_like(a))
-    return rgb_o, a, depth_o
+    depth_o = torch.where(a > 1e-6, out[..., 4] / a.clamp_min(1e-6), torch.zeros_like(a))
+    return unpremultiply(out[..., :3], a), a, depth_o
 
 
 def noisy_renderer(model, intr, T_oc: np.ndarray, noise: np.ndarray, reuse: bool, device: torch.device,
@@ -98,7 +96,7 @@ def noisy_renderer(model, intr, T_oc: np.ndarray, noise: np.ndarray, reuse: bool
         for g in np.unique(group[frames][~direct]):
             k = np.nonzero(group[frames] == g)[0]
             first, c, a, d = bases[g]
-            rgb[k], alpha[k], depth[k] = warp_render(c, a, d, intr.K, inv_T(T_oc[first])[None] @ noisy[frames[k]])
+            rgb[k], alpha[k], depth[k] = warp_render(c, a, d, intr, inv_T(T_oc[first])[None] @ noisy[frames[k]])
         return rgb, alpha, depth
 
     return render
