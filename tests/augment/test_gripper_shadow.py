@@ -69,7 +69,8 @@ def test_a_plane_under_a_box_is_shaded_exactly_below_it():
     K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float32)
     f = GS.shade(depth, alpha, T_world_cam, K_inv, ((0.0, 0.0, 5.0), False), box, 0.4)[0]
     v, u = torch.meshgrid(torch.arange(64.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
-    P = GS.surface_points(torch.stack([u, v], -1).reshape(-1, 2), depth.reshape(-1), T_world_cam[0], K_inv).view(64, 64, 3)
+    P = GS.surface_points(torch.stack([u, v], -1).reshape(-1, 2), depth.reshape(1, -1), T_world_cam, K_inv)
+    P = P.view(64, 64, 3)
     assert torch.allclose(P[..., 2], torch.zeros(64, 64), atol=1e-6)  # the plane z = 0 in the world
     # the shadow of a 0.1 m half-wide box 0.45 m up, light at 5 m: |x|, |y| < 0.1 * 5 / 4.45 on the plane
     edge = 0.1 * 5 / 4.45

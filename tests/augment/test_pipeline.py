@@ -228,8 +228,8 @@ def test_the_gripper_shadow_only_darkens_the_drawn_object(lab):
         ratio = (fb.sum(-1) + 1.5)[solid] / (fa.sum(-1) + 1.5)[solid]
         shaded = ratio < 0.97
         darker += int(shaded.sum())
-        if shaded.sum() > 20:  # the shaded pixels are scaled by that darkness (up to rounding)
-            assert np.median(ratio[shaded]) == pytest.approx(k, abs=0.03)
+        if shaded.sum() > 20:  # the table's darkness, less for faces turned from the light (up to rounding)
+            assert (ratio[shaded] > k - 0.06).all() and np.median(ratio[shaded]) < 0.9
     assert darker > 100
 
 

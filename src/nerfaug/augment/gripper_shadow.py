@@ -56,9 +56,12 @@ def segment_blocked(P: torch.Tensor, light: torch.Tensor, directional: bool, cen
 
 
 def surface_points(pix: torch.Tensor, depth: torch.Tensor, T_world_cam: torch.Tensor, K_inv: torch.Tensor) -> torch.Tensor:
-    """Pixels (u, v) [N, 2] (centres at +0.5, as geometry.camera) at z-depths [N] -> world points [N, 3]."""
-    ray = torch.cat([pix, torch.ones_like(pix[:, :1])], -1) @ K_inv.T.to(pix.dtype)  # z = 1
-    return (ray * depth[:, None]) @ T_world_cam[:3, :3].T.to(pix.dtype) + T_world_cam[:3, 3].to(pix.dtype)
+    """Pixels (u, v) [N, 2] (centres at +0.5, as geometry.camera) at z-depths [B, N] in cameras T_world_cam
+    [B, 4, 4] -> world points [B, N, 3]."""
+    dt = depth.dtype
+    ray = torch.cat([pix, torch.ones_like(pix[:, :1])], -1).to(dt) @ K_inv.T.to(dt)  # z = 1
+    T = T_world_cam.to(dt)
+    return torch.einsum("bij,bnj->bni", T[:, :3, :3], ray[None] * depth[..., None]) + T[:, None, :3, 3]
 
 
 def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K_inv: torch.Tensor, light,
@@ -79,44 +82,48 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K
     dt, dev = depth.dtype, depth.device
     src = torch.as_tensor(light[0], dtype=dt, device=dev)
     c, R, h = (torch.as_tensor(x, dtype=dt, device=dev) for x in boxes)
-    v, u = torch.meshgrid(torch.arange(H, device=dev, dtype=dt) + 0.5, torch.arange(W, device=dev, dtype=dt) + 0.5,
-                          indexing="ij")
-    pix = torch.stack([u, v], -1).reshape(-1, 2)
-    for b in range(B):  # per frame: the shadow test on its drawn pixels only
+    P_all = surface_points(_pix(torch.arange(H * W, device=dev), W, dt), depth.reshape(B, -1), T_world_cam, K_inv)
+    for b in range(B):  # per frame (its own gripper pose): the shadow test on its drawn pixels only
         idx = torch.nonzero(drawn[b].reshape(-1)).squeeze(-1)
         if not idx.numel():
             continue
-        P = surface_points(pix, depth[b].reshape(-1), T_world_cam[b], K_inv).view(H, W, 3)
-        hit = idx[segment_blocked(P.view(-1, 3)[idx], src, light[1], c[b], R[b], h)]
+        P = P_all[b, idx]
+        shaded = segment_blocked(P, src, light[1], c[b], R[b], h)
+        hit = idx[shaded]
         if not hit.numel():
             continue
-        n, ok = _normals(P, depth[b], drawn[b], T_world_cam[b, :3, 3].to(dt))
-        to_light = -src / src.norm() if light[1] else src - P.view(-1, 3)[hit]
+        n, ok = _normals(P_all[b], hit, depth[b], W, H, T_world_cam[b, :3, 3].to(dt))
+        to_light = -src / src.norm() if light[1] else src - P[shaded]
         to_light = to_light / to_light.norm(dim=-1, keepdim=True)
         r = (1.0 / darkness - 1.0) / to_light[..., 2].clamp_min(0.1)
-        ndl = (n.view(-1, 3)[hit] * to_light).sum(-1).clamp_min(0.0)
-        out[b].view(-1)[hit] = torch.where(ok.view(-1)[hit], 1.0 / (1.0 + r * ndl), torch.full_like(ndl, darkness))
+        ndl = (n * to_light).sum(-1).clamp_min(0.0)
+        out[b].view(-1)[hit] = torch.where(ok, 1.0 / (1.0 + r * ndl), torch.full_like(ndl, darkness))
     return out
 
 
-def _normals(P: torch.Tensor, depth: torch.Tensor, drawn: torch.Tensor, cam_pos: torch.Tensor, step: int = 2,
-             max_jump: float = 0.1):
-    """Unit normals [H, W, 3] of a depth map's world points P [H, W, 3], facing the camera, from central differences
-    over `step` pixels (smooths the NeRF's depth noise), and where they are valid [H, W]: all four neighbours drawn
-    and their depths within `max_jump` of each other, relative (not across a silhouette or a step)."""
-    pad = lambda x: F.pad(x.permute(2, 0, 1)[None], (step,) * 4, mode="replicate")[0].permute(1, 2, 0)  # noqa: E731
-    Pp = pad(P)
-    zp = pad(torch.where(drawn, depth, torch.zeros_like(depth))[..., None])[..., 0]
-    s2 = 2 * step
-    dx, dy = Pp[step:-step, s2:] - Pp[step:-step, :-s2], Pp[s2:, step:-step] - Pp[:-s2, step:-step]
-    zs = [zp[step:-step, s2:], zp[step:-step, :-s2], zp[s2:, step:-step], zp[:-s2, step:-step]]
-    ok = drawn & (torch.stack(zs).amin(0) > 0)
-    ok &= ((zs[0] - zs[1]).abs() < max_jump * depth) & ((zs[2] - zs[3]).abs() < max_jump * depth)
-    n = torch.linalg.cross(dx, dy, dim=-1)
+def _pix(i: torch.Tensor, W: int, dt) -> torch.Tensor:
+    """Flat pixel indices [N] -> pixel centres (u, v) [N, 2]."""
+    return torch.stack([i % W, i // W], -1).to(dt) + 0.5
+
+
+def _normals(P: torch.Tensor, i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_pos: torch.Tensor,
+             step: int = 2, max_jump: float = 0.1):
+    """Unit normals [N, 3] at flat pixel indices i [N] of one depth map [H, W] whose world points are P [H * W, 3],
+    facing the camera at cam_pos [3]. Central differences over `step` pixels (smooths the NeRF's depth noise;
+    one-sided at the image border); valid [N] where all four neighbours are drawn and their depths lie within
+    `max_jump` of each other, relative (not across a silhouette or a step)."""
+    y, x = i // W, i % W
+    nb = [y * W + (x + step).clamp(max=W - 1), y * W + (x - step).clamp(min=0),
+          (y + step).clamp(max=H - 1) * W + x, (y - step).clamp(min=0) * W + x]
+    z = depth.reshape(-1)
+    zs = [z[j] for j in nb]
+    zi = z[i]
+    ok = (torch.stack(zs).amin(0) > 0) & ((zs[0] - zs[1]).abs() < max_jump * zi) & ((zs[2] - zs[3]).abs() < max_jump * zi)
+    n = torch.linalg.cross(P[nb[0]] - P[nb[1]], P[nb[2]] - P[nb[3]], dim=-1)
     length = n.norm(dim=-1, keepdim=True)
-    ok &= length[..., 0] > 1e-12
+    ok &= length[:, 0] > 1e-12
     n = n / length.clamp_min(1e-12)
-    n = torch.where(((cam_pos - P) * n).sum(-1, keepdim=True) < 0, -n, n)
+    n = torch.where(((cam_pos - P[i]) * n).sum(-1, keepdim=True) < 0, -n, n)
     return n, ok
 
 
