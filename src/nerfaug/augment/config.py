@@ -64,7 +64,8 @@ class AugmentConfig:
     gripper_shadow: bool = True
     """With --gripper-mjcf and a shadow-casting light in it (the lab's MJCF has the lab's key light): darken the
     novel object where the gripper stands between it and that light, by the shadow's darkness measured on the
-    table beside the object in each episode (augment/gripper_shadow.py)."""
+    table beside the object in each episode (augment/gripper_shadow.py; place_in_chest's held carton and can:
+    +1.0 and +1.6 dB wrist PSNR against the lab's ground truth)."""
     pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
     """Half sizes of a finger pad (along the gripper's x, and z = the approach) in metres: the novel object's width
     is measured between the pads, over this region about the tool centre point (the lab's pads)."""
