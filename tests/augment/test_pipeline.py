@@ -211,7 +211,9 @@ def test_the_gripper_shadow_only_darkens_the_drawn_object(lab):
     xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper_sh.xml"))
     kw = dict(shadow=False, gripper_mjcf=xml, pad_half_xz_m=PADS)
     lit = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="lit", gripper_shadow=False, **kw))[0]["out"])
-    sh = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="sh", **kw))[0]["out"])
+    res = run_augment(_cfg(root, demos, model, cache, out="sh", **kw))[0]
+    assert res["gripper_shadow_episodes"] == 2
+    sh = DatasetReader(res["out"])
     assert sh.meta.extra["provenance"]["options"]["gripper_shadow"]
     darker = 0
     for i in sh.indices:
@@ -231,6 +233,20 @@ def test_the_gripper_shadow_only_darkens_the_drawn_object(lab):
         if shaded.sum() > 20:  # the table's darkness, less for faces turned from the light (up to rounding)
             assert (ratio[shaded] > k - 0.06).all() and np.median(ratio[shaded]) < 0.9
     assert darker > 100
+
+
+def test_an_mjcf_without_a_shadow_light_says_so_and_draws_no_shadow(lab):
+    import re
+
+    from nerfaug.sim.commands import GripperMJCFConfig, run_gripper_mjcf
+
+    root, demos, model, cache = lab
+    xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper_dark.xml"))
+    xml.write_text(re.sub(r"<light [^>]*/>", "", xml.read_text()))
+    with pytest.warns(UserWarning, match="gripper_dark.xml has no shadow-casting light"):
+        res = run_augment(_cfg(root, demos, model, cache, out="dark", shadow=False, gripper_mjcf=xml,
+                               pad_half_xz_m=PADS))[0]
+    assert res["episodes_written"] == 2 and res["gripper_shadow_episodes"] == 0
 
 
 def test_render_reuse_matches_per_frame_renders(lab):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+import warnings
 from concurrent.futures import as_completed
 from pathlib import Path
 
@@ -98,7 +99,8 @@ def augment_one(i: int, out_root: str, meta, opts: RenderOptions, cfg: AugmentCo
         extras["gripper_shadow_darkness"] = np.full(len(ep.actions), info["gripper_shadow_darkness"], np.float32)
     new_ep = dataclasses.replace(ep, frames=frames, extras=extras)
     DatasetWriter(out_root, meta).add(new_ep, index=i)
-    return {"index": i, "frames": int(len(ep.actions)), "seconds": time.perf_counter() - t0}
+    return {"index": i, "frames": int(len(ep.actions)), "seconds": time.perf_counter() - t0,
+            "gripper_shadow_darkness": info.get("gripper_shadow_darkness")}
 
 
 def _render_options(cfg: AugmentConfig, cache) -> RenderOptions:
@@ -141,6 +143,10 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     writer = DatasetWriter(out_root, meta)  # validates/creates meta; resumes when it matches
     todo = [i for i in reader.indices if i not in set(writer.indices)]
     opts = _render_options(cfg, cache)
+    refit = state["refit"]
+    if opts.gripper_shadow and refit is not None and next(iter(refit.renderers.values())).shadow_light() is None:
+        warnings.warn(f"augment: {cfg.gripper_mjcf} has no shadow-casting light in its world body, so the gripper's "
+                      "shadow is not drawn (add the room's main light to it, or pass --no-gripper-shadow)")
     records, t_start = [], time.perf_counter()
     task = progress.add_task(f"augment {name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
     workers = n_workers(cfg.workers, len(todo))
@@ -169,6 +175,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
         "episodes_already_done": len(reader.indices) - len(todo),
         "skipped": skipped,
         "frames": sum(r["frames"] for r in done),
+        "gripper_shadow_episodes": sum(r["gripper_shadow_darkness"] is not None for r in done),
         "seconds": time.perf_counter() - t_start,
     }
 
