@@ -32,3 +32,7 @@ def test_demo_bad_input():
         DemoConfig(task="juggle")
     with pytest.raises(ValueError, match="must differ"):
         DemoConfig(task="lift_up_high", novel="orange_juice")
+    with pytest.raises(ValueError, match="--nerf-steps must be >= 1"):
+        DemoConfig(nerf_steps=0)
+    with pytest.raises(ValueError, match="--nerf-seconds >= 0"):
+        DemoConfig(nerf_seconds=-1.0)

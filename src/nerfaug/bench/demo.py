@@ -64,7 +64,7 @@ class DemoConfig:
             # solid part may still be a 1 mm speck that erase rightly refuses; 100 steps gave 5-13 cm objects.
             self.nerf_seconds, self.nerf_steps, self.policy_steps, self.policy_budget_s = 0.0, 100, 60, 30.0
         if self.episodes < 1 or self.trials < 1 or self.eval_workers < 0 or self.nerf_steps < 1 or self.nerf_seconds < 0:
-            raise ValueError("demo: --episodes, --trials and --nerf-steps must be >= 1, --eval-workers and "
+            raise ValueError("demo: --episodes, --trials and --nerf-steps must be >= 1; --eval-workers and "
                              "--nerf-seconds >= 0")
 
 
