@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from nerfaug.augment import gripper_shadow as GS
-from nerfaug.geometry.camera import Intrinsics
+from nerfaug.geometry.camera import Intrinsics, rays_cam
 
 
 def _box(centre, half, yaw=0.0):
@@ -66,11 +66,9 @@ def test_a_plane_under_a_box_is_shaded_exactly_below_it():
     alpha[0, :, :4] = 0.0  # not drawn: left alone
     c, R, h = _box((0.0, 0.0, 0.5), (0.1, 0.1, 0.05))
     box = (c[None].float(), R[None].float(), h.float())  # frame 0's boxes
-    K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float32)
-    f = GS.shade(depth, alpha, T_world_cam, K_inv, ((0.0, 0.0, 5.0), False), box, 0.4)[0]
-    v, u = torch.meshgrid(torch.arange(64.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
-    P = GS.surface_points(torch.stack([u, v], -1).reshape(-1, 2), depth.reshape(1, -1), T_world_cam, K_inv)
-    P = P.view(64, 64, 3)
+    rays = torch.as_tensor(rays_cam(intr).reshape(-1, 3), dtype=torch.float32)
+    f = GS.shade(depth, alpha, T_world_cam, rays, ((0.0, 0.0, 5.0), False), box, 0.4)[0]
+    P = GS.surface_points(rays, depth.reshape(1, -1), T_world_cam).view(64, 64, 3)
     assert torch.allclose(P[..., 2], torch.zeros(64, 64), atol=1e-6)  # the plane z = 0 in the world
     # the shadow of a 0.1 m half-wide box 0.45 m up, light at 5 m: |x|, |y| < 0.1 * 5 / 4.45 on the plane
     edge = 0.1 * 5 / 4.45
@@ -115,10 +113,10 @@ def test_a_face_turned_from_the_light_darkens_less():
     x_n = ((u - 24.0) / 100.0)[None, :].expand(48, 48)
     depth = (1.0 / (1.0 + math.sqrt(3.0) * x_n))[None]  # the plane z = sqrt(3) x: normal 60 deg from +z
     c, R, h = _box((0.0, 0.0, 2.0), (5.0, 5.0, 0.1))  # above everything: all in shadow
-    K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float64)
+    rays = torch.as_tensor(rays_cam(intr).reshape(-1, 3))
     alpha = torch.ones_like(depth)
     alpha[0, :, :4] = 0.0
-    f = GS.shade(depth, alpha, T_world_cam, K_inv, ((0.0, 0.0, -1.0), True), (c[None], R[None], h), 0.4)[0]
+    f = GS.shade(depth, alpha, T_world_cam, rays, ((0.0, 0.0, -1.0), True), (c[None], R[None], h), 0.4)[0]
     assert f[:, 8:].numpy() == pytest.approx(1 / (1 + 1.5 * 0.5), abs=1e-3)
     assert (f[:, :4] == 1.0).all()  # not drawn
     assert (f[:, 4] == 0.4).all()  # a neighbour not drawn: no normal, the table's darkness

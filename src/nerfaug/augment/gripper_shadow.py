@@ -55,16 +55,15 @@ def segment_blocked(P: torch.Tensor, light: torch.Tensor, directional: bool, cen
     return hit.any(-1)
 
 
-def surface_points(pix: torch.Tensor, depth: torch.Tensor, T_world_cam: torch.Tensor, K_inv: torch.Tensor) -> torch.Tensor:
-    """Pixels (u, v) [N, 2] (centres at +0.5, as geometry.camera) at z-depths [B, N] in cameras T_world_cam
-    [B, 4, 4] -> world points [B, N, 3]."""
+def surface_points(rays: torch.Tensor, depth: torch.Tensor, T_world_cam: torch.Tensor) -> torch.Tensor:
+    """Camera rays [N, 3] scaled to z = 1 (`geometry.camera.rays_cam`, the renderer's own, lens model included) at
+    z-depths [B, N] in cameras T_world_cam [B, 4, 4] -> world points [B, N, 3]."""
     dt = depth.dtype
-    ray = torch.cat([pix, torch.ones_like(pix[:, :1])], -1).to(dt) @ K_inv.T.to(dt)  # z = 1
     T = T_world_cam.to(dt)
-    return torch.einsum("bij,bnj->bni", T[:, :3, :3], ray[None] * depth[..., None]) + T[:, None, :3, 3]
+    return torch.einsum("bij,bnj->bni", T[:, :3, :3], rays.to(dt)[None] * depth[..., None]) + T[:, None, :3, 3]
 
 
-def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K_inv: torch.Tensor, light,
+def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, rays: torch.Tensor, light,
           boxes, darkness: float) -> torch.Tensor:
     """Per-pixel factor [B, H, W]: < 1 where the drawn surface (alpha > 0) is in the gripper's shadow, else 1.
 
@@ -72,8 +71,8 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K
     turned from the light (normal n, unit vector l to the light) had a smaller share: with brightness
     ambient + direct * max(0, n.l), the factor is 1 / (1 + r max(0, n.l)), r = (1 / darkness - 1) / l_z, so the top
     of an object darkens as the table does and a side face far less. Normals from the depth map (`_normals`);
-    pixels without one take `darkness`. light: (position or direction [3], directional bool); boxes: (centre
-    [B, G, 3], R [B, G, 3, 3], half [G, 3])."""
+    pixels without one take `darkness`. rays: [H * W, 3] as `surface_points`; light: (position or direction [3],
+    directional bool); boxes: (centre [B, G, 3], R [B, G, 3, 3], half [G, 3])."""
     out = torch.ones_like(depth)
     drawn = (alpha > 0) & (depth > 0)
     if darkness >= 1.0 or not bool(drawn.any()):
@@ -82,7 +81,7 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K
     dt, dev = depth.dtype, depth.device
     src = torch.as_tensor(light[0], dtype=dt, device=dev)
     c, R, h = (torch.as_tensor(x, dtype=dt, device=dev) for x in boxes)
-    P_all = surface_points(_pix(torch.arange(H * W, device=dev), W, dt), depth.reshape(B, -1), T_world_cam, K_inv)
+    P_all = surface_points(rays, depth.reshape(B, -1), T_world_cam)
     for b in range(B):  # per frame (its own gripper pose): the shadow test on its drawn pixels only
         idx = torch.nonzero(drawn[b].reshape(-1)).squeeze(-1)
         if not idx.numel():
@@ -99,11 +98,6 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, K
         ndl = (n * to_light).sum(-1).clamp_min(0.0)
         out[b].view(-1)[hit] = torch.where(ok, 1.0 / (1.0 + r * ndl), torch.full_like(ndl, darkness))
     return out
-
-
-def _pix(i: torch.Tensor, W: int, dt) -> torch.Tensor:
-    """Flat pixel indices [N] -> pixel centres (u, v) [N, 2]."""
-    return torch.stack([i % W, i // W], -1).to(dt) + 0.5
 
 
 def _normals(P: torch.Tensor, i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_pos: torch.Tensor,

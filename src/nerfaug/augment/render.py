@@ -10,9 +10,11 @@ import torch
 
 from nerfaug.augment import composite as C
 from nerfaug.augment import model_info
+from nerfaug.augment.gripper_shadow import shade
 from nerfaug.augment.render_reuse import noisy_renderer
 from nerfaug.augment.trajectory import camera_poses
 from nerfaug.geometry import pose_chain
+from nerfaug.geometry.camera import rays_cam
 from nerfaug.geometry.se3 import inv_T, make_T
 
 
@@ -143,6 +145,7 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
     out = np.empty_like(bg_u8)
     mask_out = np.empty(bg_u8.shape[:3], dtype=np.uint8)
     K_inv = torch.tensor(np.linalg.inv(intr.K), dtype=torch.float64, device=dev)
+    rays = torch.as_tensor(rays_cam(intr).reshape(-1, 3), dtype=torch.float32, device=dev) if cast is not None else None
     half_xy = model_info.half_extent_xy_m(model)
     for s in range(0, T, opts.chunk_frames):
         e = min(T, s + opts.chunk_frames)
@@ -152,10 +155,8 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
         if jit != (1.0, 1.0, 1.0, 0.0):
             rgb = C.color_jitter(rgb, *jit)
         if cast is not None:
-            from nerfaug.augment.gripper_shadow import shade
-
             rgb = rgb * shade(depth.to(dev), alpha.to(dev), torch.tensor(T_wc[s:e], dtype=torch.float32, device=dev),
-                              K_inv.float(), cast.light, cast.boxes_at(s, e), cast.darkness)[..., None]
+                              rays, cast.light, cast.boxes_at(s, e), cast.darkness)[..., None]
         bg = torch.from_numpy(bg_u8[s:e]).to(dev).float() / 255.0
         occ = None if occ_u8 is None else torch.from_numpy(occ_u8[s:e]).to(dev).float() / 255.0
         if occ is not None and occ_depth is not None:
