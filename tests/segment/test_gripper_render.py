@@ -98,3 +98,27 @@ def test_the_whole_gripper_seen_from_a_static_camera_matches_the_labs(mjcf):
         GripperRenderer(GripperMJCF(mjcf), "static", intr, T_WORLD_STATIC_CAM, mount="ceiling")
     r.close()
     env.close()
+
+
+def test_a_wrist_view_is_reused_across_poses_at_one_opening(mjcf):
+    """The wrist camera rides on the gripper: its view of the gripper at one opening is the same anywhere, so it is
+    rendered once; reused elsewhere it must equal a fresh render there."""
+    from nerfaug.geometry.se3 import make_T, rot_z
+
+    intr, T_gc = d455_intrinsics(SIZE, SIZE), T_gripper_cam_default()
+    A = make_T(rot_z(0.3), np.array([0.1, 0.0, 0.3]))
+    B = make_T(rot_z(-1.2) @ np.diag([1.0, -1.0, -1.0]), np.array([-0.2, 0.15, 0.12]))
+    w = np.array([0.03])  # a multiple of the opening quantum: the fresh render is at the same opening
+    cached = GripperRenderer(GripperMJCF(mjcf), "wrist", intr, T_gc)
+    assert cached._rigid_view  # the MJCF holds the gripper alone
+    cached.render(A[None], w, colour=False, whole=True)
+    mask, _, depth = cached.render(B[None], w, colour=False, whole=True)
+    fresh = GripperRenderer(GripperMJCF(mjcf), "wrist", intr, T_gc)
+    want_mask, _, want_depth = fresh.render(B[None], w, colour=False, whole=True)
+    assert want_mask.sum() > 100 and (mask != want_mask).sum() <= 2
+    both = mask & want_mask
+    np.testing.assert_allclose(depth[both], want_depth[both], atol=1e-4)
+    other, _, _ = cached.render(B[None], np.array([0.06]), colour=False, depth=False)
+    assert (other[0] != mask[0][None]).any()  # another opening is another view (fingers only, not the cache's)
+    cached.close()
+    fresh.close()

@@ -26,6 +26,8 @@ import numpy as np
 from nerfaug.geometry.camera import Intrinsics
 from nerfaug.geometry.se3 import R_to_quat_wxyz
 
+OPENING_QUANTUM_M = 5e-5  # wrist views cached per 0.05 mm of opening: each pad within 0.0125 mm, ~0.01 px at 10 cm
+
 
 @dataclasses.dataclass(frozen=True)
 class GripperMJCF:
@@ -87,6 +89,9 @@ class GripperRenderer:
         self._castshadow = m.light_castshadow.copy()  # the MJCF's, for shadow_light
         m.light_castshadow[:] = 0
         self._cams = CameraRenderer(m, {self.camera: intr})
+        # A wrist camera in an MJCF of the gripper alone sees the same of it at the same opening, wherever it is.
+        self._rigid_view = mount == "wrist" and len(self._robot_geoms) == m.ngeom
+        self._seen: dict = {}  # (whole, quantised opening) -> (mask, depth or None)
 
     def _pose(self, T_world_gripper: np.ndarray, opening: float) -> None:
         d, a = self.data, self._free
@@ -106,11 +111,22 @@ class GripperRenderer:
         mask, rgb, z = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
         geoms = self._robot_geoms if whole else self._finger_geoms
         for t in range(T):
-            self._pose(np.asarray(T_world_gripper[t], np.float64), float(opening[t]))
-            mask[t] = m = np.isin(cams.geom_ids(self.data, self.camera), geoms)
+            w, key = float(opening[t]), None
+            if self._rigid_view:  # drawn at the quantised opening, so a frame's pixels never depend on the order
+                key = (whole, round(w / OPENING_QUANTUM_M))
+                w = key[1] * OPENING_QUANTUM_M
+            self._pose(np.asarray(T_world_gripper[t], np.float64), w)
+            hit = self._seen.get(key) if key is not None else None
+            if hit is None or (depth and hit[1] is None):
+                m = np.isin(cams.geom_ids(self.data, self.camera), geoms)
+                hit = (m, np.where(m, cams.depth(self.data, self.camera), 0.0).astype(np.float32) if depth else None)
+                if key is not None:
+                    self._seen = self._seen if len(self._seen) < 4096 else {}
+                    self._seen[key] = hit
+            mask[t] = hit[0]
             if depth:
-                z[t] = np.where(m, cams.depth(self.data, self.camera), 0.0)
-            if colour:
+                z[t] = hit[1]
+            if colour:  # the world's lights move across it: rendered per frame
                 rgb[t] = cams.rgb(self.data, self.camera)
         return mask, rgb, z
 
