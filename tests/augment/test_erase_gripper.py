@@ -1,6 +1,8 @@
 """Erase with the gripper's MJCF on a real lab episode (wrist + static camera): the occluder masks rendered from
 it against the lab's own gripper masks, their depth, and the refusal of an MJCF that does not fit."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -34,6 +36,7 @@ def test_gripper_masks_from_the_mjcf_match_the_labs_in_every_camera(lab):
     res = run_erase(EraseConfig(dataset=demos, out=root / "cache", original=model, gripper_mjcf=xml, fill="telea"))
     cache, gt = EraseCache(root / "cache"), DatasetReader(root / "gt" / "no_object")
     assert cache.meta["occluder_depth"] == "exact" and cache.meta["key_inputs"]["gripper_mjcf_hash"]
+    assert Path(cache.meta["original"]).is_absolute()  # augment, run from anywhere, finds the original's model
     entry, g = cache.load(0), gt.load(0)
     for cam in ("wrist", "static"):
         mine, want = entry["mask_gripper"][cam] > 127, g.extras[f"mask_gripper_{cam}"] > 127

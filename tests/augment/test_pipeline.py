@@ -281,3 +281,25 @@ def test_render_reuse_matches_per_frame_renders(lab):
         # Measured 0.98 / 40 dB; leaving the noise out (the render at the shared pose) scores 0.90 / 28 dB.
         assert iou > 0.95 and 10 * np.log10(1 / mse) > 35, (iou, mse)
         assert not torch.equal(a1[0], a1[1])  # each frame got its own noise
+
+
+def test_an_erase_cache_whose_original_model_is_gone_says_so(lab, tmp_path):
+    """erase stores the original's model path; a cache moved (or a relative path read from another directory)
+    must not quietly lose the width reference the fingers are closed by."""
+    import json
+    import shutil
+
+    from nerfaug.sim.commands import GripperMJCFConfig, run_gripper_mjcf
+
+    root, demos, model, cache = lab
+    moved = tmp_path / "erase"
+    shutil.copytree(cache, moved)
+    meta = json.loads((moved / "erase.json").read_text())
+    meta["original"] = "runs/models/white_bottle"  # relative, and not there from here
+    meta.setdefault("key_inputs", {})["original_hash"] = "0" * 16
+    (moved / "erase.json").write_text(json.dumps(meta))
+    xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper_gone.xml"))
+    with pytest.warns(UserWarning, match="runs/models/white_bottle, which is not there"):
+        res = run_augment(_cfg(root, demos, model, moved, out="gone", gripper_mjcf=xml, pad_half_xz_m=PADS,
+                               workers=1))[0]
+    assert res["episodes_written"] == 2

@@ -222,7 +222,7 @@ def _run(cfg: EraseConfig, progress) -> dict:
                 "stage_keys": stage_keys,
                 "dataset": str(Path(cfg.dataset).resolve()), "task": meta.task, "object_name": meta.object_name,
                 "cameras": [c.name for c in meta.cameras], "episodes": list(reader.indices), "fill": cfg.fill,
-                "original": str(cfg.original) if cfg.original else None,
+                "original": str(Path(cfg.original).resolve()) if cfg.original else None,  # augment may run elsewhere
                 "gripper_mjcf": str(Path(cfg.gripper_mjcf).resolve()) if cfg.gripper_mjcf else None,
                 # exact: the occluders' depth is the gripper's own (MJCF); estimated: the fingers' planes
                 "occluder_depth": "exact" if cfg.gripper_mjcf else "finger_planes"}

@@ -63,7 +63,13 @@ def _original_model(cache, device: str):
     from nerfaug.nerf.model import ObjectModel
 
     path, want = cache.meta.get("original"), cache.meta.get("key_inputs", {}).get("original_hash")
-    if not path or not (Path(path) / "config.json").is_file() or model_info.file_hash(path) != want:
+    if not path:
+        return None
+    if not (Path(path) / "config.json").is_file() or model_info.file_hash(path) != want:
+        warnings.warn(f"augment: the erase cache {cache.root} was made with the original object's model {path}, which "
+                      f"is {'not there' if not (Path(path) / 'config.json').is_file() else 'changed since'}: the "
+                      f"fingers close to the novel object's width alone, not to the demo's opening plus the two "
+                      f"objects' difference (a relative path is read from the current directory)")
         return None
     return ObjectModel.load(path, device=device)
 
