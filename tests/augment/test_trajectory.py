@@ -61,3 +61,20 @@ def test_no_pose_and_no_grasp_is_a_clear_error():
         tr.object_trajectory(_meta(), ep, tr.GraspConfig(), where="episode 7")
     with pytest.raises(ValueError, match="close_below_m < open_above_m"):
         tr.GraspConfig(close_below_m=0.09)
+
+
+def test_the_novel_object_rests_where_erase_found_the_original_came_to_rest():
+    from nerfaug.augment.render import rest_poses
+    from nerfaug.geometry.pose_chain import object_trajectory
+
+    ep = _episode()
+    T_wo, _ = object_trajectory(ep.T_world_gripper, ep.T_world_obj0, [(2, 5)], support_z=0.0)
+    turned = T_wo.copy()
+    turned[5, :3, :3] = se3.rot_z(np.pi / 2)  # a fix is in the object's frame: x of a turned object is world y
+    fixes = [{"t0": 2, "t1": 5, "held": True, "delta_m": [0.0, 0.0, -0.01]},  # the original slipping in the grasp
+             {"t0": 5, "t1": 6, "held": False, "delta_m": [0.004, 0.0, 0.012]}]  # it landed on a 12 mm floor
+    out = rest_poses(turned, fixes)
+    np.testing.assert_allclose(out[:5], turned[:5])  # the hold stays rigid in the gripper (eq. 3)
+    np.testing.assert_allclose(out[5, :3, 3], turned[5, :3, 3] + [0.0, 0.004, 0.012], atol=1e-12)
+    np.testing.assert_allclose(out[5, :3, :3], turned[5, :3, :3])
+    np.testing.assert_allclose(rest_poses(turned, []), turned)

@@ -79,3 +79,29 @@ def test_pad_contact_finds_a_box_between_the_pads():
     env._mj.mj_forward(env.model, env.data)
     assert pad_contact(env, "ghost") == [None, None]
     env.close()
+
+
+def test_the_ground_truth_novel_object_rests_where_the_original_did():
+    from types import SimpleNamespace
+
+    from nerfaug.geometry.se3 import make_T
+    from nerfaug.sim.groundtruth import assumed_object_trajectory
+
+    T = 14
+    T_wg = np.repeat(make_T(np.eye(3), [0.0, 0.0, 0.9])[None], T, 0)
+    T_wg[3:7, 2, 3] = np.linspace(0.9, 1.0, 4)  # lifted while held
+    T_wg[10:13, 2, 3] = [0.9, 0.925, 0.95]  # grasped again (held_intervals wants 3 frames), lifted 5 cm
+    held = np.zeros(T, bool)
+    held[3:7] = held[10:13] = True
+    true = np.repeat(make_T(np.eye(3), [0.0, 0.0, 0.8])[None], T, 0)
+    true[7:10, 2, 3] = [0.83, 0.815, 0.812]  # let go at 0.83, it falls onto a floor at 0.812
+    true[10:, 2, 3] = [0.812, 0.83, 0.85, 0.84]
+    ep = SimpleNamespace(T_world_gripper=T_wg, T_world_obj0=true[0], extras={"obj_held": held, "T_world_obj": true})
+    T_wn = assumed_object_trajectory(ep, "grasped")
+    np.testing.assert_allclose(T_wn[:3, 2, 3], 0.8)
+    np.testing.assert_allclose(T_wn[3:7, 2, 3], 0.8 + np.linspace(0.0, 0.1, 4))  # rigid in the gripper
+    np.testing.assert_allclose(T_wn[7:10, 2, 3], 0.812)  # where the original came to rest, not 0.9 (let go)
+    np.testing.assert_allclose(T_wn[10:13, 2, 3], [0.812, 0.837, 0.862])  # the next grasp lifts it from there
+    np.testing.assert_allclose(T_wn[13, 2, 3], 0.84)
+    del ep.extras["T_world_obj"]
+    np.testing.assert_allclose(assumed_object_trajectory(ep, "grasped")[7:10, 2, 3], 0.9)  # older data: let go

@@ -48,6 +48,10 @@ class AugmentConfig:
     match_exposure: bool = True
     """Scale the novel object's brightness per frame by the erase cache's exposure gain: how much brighter or
     darker the original object looked than its model renders it (the gripper's shadow, the camera's exposure)."""
+    rest_where_original_rested: bool = True
+    """After a release, set the novel object down where erase found the original came to rest (the cache's pose
+    fix for that rest, `segment.pose_refine`: a chest's floor 12 mm above the table), not on the table plane where
+    the pose chain settles it. Off, or without a fix (erase without --original): the table plane."""
     align_grasp_height: bool = False
     """Lift a shorter novel object into the fingers at the grasp (needs the original object's height)."""
     original_height_m: float = 0.0
@@ -104,6 +108,7 @@ class AugmentConfig:
             shadow_strength=self.shadow_strength,
             jitter=self.jitter,
             match_exposure=self.match_exposure,
+            rest_where_original_rested=self.rest_where_original_rested,
             align_grasp_height=self.align_grasp_height,
             original_height_m=self.original_height_m or None,
             finger_depth_bias_m=self.finger_depth_bias_m,

@@ -80,8 +80,8 @@ def events_from_json(d: list[dict]) -> list[GraspEvent]:
 
 def write_episode(root: Path, i: int, entry: dict) -> None:
     """entry: object_free / mask_object / mask_gripper / depth_gripper {cam: array}, exposure_gain {cam: [T]},
-    T_world_obj [T, 4, 4] (the pose chain's, where augment puts the novel object), grasp_events, pose_fixes (the
-    segments `segment.pose_refine` moved the original by to make its masks)."""
+    T_world_obj [T, 4, 4] (the pose chain's; augment puts the novel object there, the rests after a release moved by
+    their fix), grasp_events, pose_fixes (the segments `segment.pose_refine` moved the original by to make its masks)."""
     def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"], f.attrs["version"], f.attrs["episode"] = FORMAT, VERSION, i

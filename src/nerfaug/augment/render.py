@@ -28,6 +28,7 @@ class RenderOptions:
     shadow_strength: float = 0.35
     jitter: float = 0.0
     match_exposure: bool = True
+    rest_where_original_rested: bool = True
     align_grasp_height: bool = False
     original_height_m: float | None = None
     finger_depth_bias_m: float = 0.008
@@ -61,6 +62,15 @@ def align_grasp_height(
         raise_obj = make_T(np.eye(3), [0.0, 0.0, lift])
         T_wo[t0:t1] = T_wo[t0:t1] @ raise_obj
     return T_wo
+
+
+def rest_poses(T_world_obj: np.ndarray, pose_fixes: list[dict]) -> np.ndarray:
+    """The chain's T_world_obj [T, 4, 4] with erase's fixes of the rests after a release applied (where the original
+    came to rest, e.g. on a chest's floor); the holds stay rigid in the gripper (eq. 3: the novel object's own grasp
+    need not slip as the original's did)."""
+    from nerfaug.segment.pose_refine import apply_fixes
+
+    return apply_fixes(T_world_obj, [f for f in pose_fixes if not f["held"]])
 
 
 def episode_seed(noise_seed: int, episode_index: int, object_name: str) -> int:
@@ -102,6 +112,8 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
     given, receives what was measured on the way: the gripper shadow's darkness (None: not drawn)."""
     rng = np.random.default_rng(seed)
     T_wo = np.asarray(cache_entry["T_world_obj"], dtype=np.float64)
+    if opts.rest_where_original_rested:
+        T_wo = rest_poses(T_wo, cache_entry.get("pose_fixes", []))
     events = cache_entry.get("grasp_events", [])
     if opts.align_grasp_height and opts.original_height_m:
         T_wo = align_grasp_height(T_wo, episode.T_world_gripper, events, opts.original_height_m, model_info.height_m(model))

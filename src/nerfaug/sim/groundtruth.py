@@ -6,9 +6,10 @@ and rendered with the dataset's cameras:
 - `OUT/no_object/`: the scene with the original (swap) object removed, plus per-frame masks of the original
   object (`extras/mask_obj_<cam>`) and of the gripper (`extras/mask_gripper_<cam>`) from MuJoCo segmentation;
 - `OUT/novel_<name>/`: the scene with a novel object where the augmentation assumes it is: resting at the
-  original's initial pose, rigid in the gripper from the grasp (`T_gripper_obj` frozen, eq. 3), left where it
-  was released; while it is held each finger pad is moved to touch it, as a real grasp of it would leave them
-  (`--no-close-fingers`: the demo's fingers); plus `extras/mask_novel_<cam>`, `extras/T_world_novel` and
+  original's initial pose, rigid in the gripper from the grasp (`T_gripper_obj` frozen, eq. 3), after a release
+  where the original came to rest (a chest's floor, not the height it was let go at); while it is held each
+  finger pad is moved to touch it, as a real grasp of it would leave them (`--no-close-fingers`: the demo's
+  fingers); plus `extras/mask_novel_<cam>`, `extras/T_world_novel` and
   `extras/gripper_opening_novel`.
 
 Grasp and release times come from the simulator's contacts (`extras/obj_held`), i.e. what a perfect grasp
@@ -64,13 +65,22 @@ def held_intervals(held: np.ndarray, min_len: int = 3) -> list[tuple[int, int]]:
 
 
 def assumed_object_trajectory(ep, swap_role: str) -> np.ndarray:
-    """T_world_obj(t) [T, 4, 4] as the augmentation assumes it (eq. 3), from the episode's true grasp times."""
+    """T_world_obj(t) [T, 4, 4] as the augmentation assumes it (eq. 3), from the episode's true grasp times: rigid in
+    the gripper from each grasp; after a release, where the original came to rest (its recorded pose at the end of
+    that rest, `extras/T_world_obj`: a released object falls onto what is below it, a chest's floor, the table)."""
     from nerfaug.geometry.pose_chain import object_trajectory
 
     T = len(ep.T_world_gripper)
     if swap_role == "static" or "obj_held" not in ep.extras:
         return np.repeat(ep.T_world_obj0[None], T, axis=0)
-    T_wo, _ = object_trajectory(ep.T_world_gripper, ep.T_world_obj0, held_intervals(ep.extras["obj_held"]))
+    intervals = held_intervals(ep.extras["obj_held"])
+    true = ep.extras.get("T_world_obj")  # None (older recordings): left where released
+    T_wo = np.repeat(np.asarray(ep.T_world_obj0, np.float64)[None], T, axis=0)
+    for k, (t0, t1) in enumerate(intervals):  # one grasp at a time: the next starts from where this one rested
+        T_wo[t0:], _ = object_trajectory(ep.T_world_gripper[t0:], T_wo[t0], [(0, t1 - t0)])
+        end = intervals[k + 1][0] if k + 1 < len(intervals) else T
+        if true is not None and t1 < end:
+            T_wo[t1:] = np.asarray(true[end - 1], np.float64)
     return T_wo
 
 
