@@ -63,13 +63,7 @@ def _original_model(cache, device: str):
     from nerfaug.nerf.model import ObjectModel
 
     path, want = cache.meta.get("original"), cache.meta.get("key_inputs", {}).get("original_hash")
-    if not path:
-        return None
-    if not (Path(path) / "config.json").is_file() or model_info.file_hash(path) != want:
-        warnings.warn(f"augment: the erase cache {cache.root} was made with the original object's model {path}, which "
-                      f"is {'not there' if not (Path(path) / 'config.json').is_file() else 'changed since'}: the "
-                      f"fingers close to the novel object's width alone, not to the demo's opening plus the two "
-                      f"objects' difference (a relative path is read from the current directory)")
+    if not path or not (Path(path) / "config.json").is_file() or model_info.file_hash(path) != want:
         return None
     return ObjectModel.load(path, device=device)
 
@@ -153,6 +147,12 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     if opts.gripper_shadow and refit is not None and next(iter(refit.renderers.values())).shadow_light() is None:
         warnings.warn(f"augment: {cfg.gripper_mjcf} has no shadow-casting light in its world body, so the gripper's "
                       "shadow is not drawn (add the room's main light to it, or pass --no-gripper-shadow)")
+    lost = cache.meta.get("original")  # once here, not in every worker that opens the cache
+    if refit is not None and lost and refit.points_original is None:
+        warnings.warn(f"augment: the erase cache {cache.root} was made with the original object's model {lost}, which "
+                      f"is {'changed since' if (Path(lost) / 'config.json').is_file() else 'not there'}: the fingers "
+                      f"close to the novel object's width alone, not to the demo's opening plus the two objects' "
+                      f"difference (a relative path is read from the current directory)")
     records, t_start = [], time.perf_counter()
     task = progress.add_task(f"augment {name}", total=len(reader.indices), completed=len(reader.indices) - len(todo)) if progress else None
     workers = n_workers(cfg.workers, len(todo))
