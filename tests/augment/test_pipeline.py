@@ -235,6 +235,40 @@ def test_the_gripper_shadow_only_darkens_the_drawn_object(lab):
     assert darker > 100
 
 
+def test_the_novel_object_casts_its_shadow_beside_it_from_the_mjcf_light(lab):
+    """With the MJCF's key light the novel object's shadow darkens the support plane, never the object itself,
+    and no deeper than the shadow's darkness measured on that episode's table; without a light nothing is drawn
+    (the contact blob is opt-in)."""
+    from nerfaug.sim.commands import GripperMJCFConfig, run_gripper_mjcf
+
+    root, demos, model, cache = lab
+    xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper_cast.xml"))
+    kw = dict(gripper_mjcf=xml, pad_half_xz_m=PADS, gripper_shadow=False)
+    flat = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="flat", shadow=False, **kw))[0]["out"])
+    cast = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="cast", **kw))[0]["out"])
+    darker = 0
+    for i in cast.indices:
+        a, b = flat.load(i), cast.load(i)
+        k = float(b.extras["gripper_shadow_darkness"][0])
+        for cam in a.frames:
+            m = b.extras[f"mask_novel_{cam}"]
+            np.testing.assert_array_equal(m, a.extras[f"mask_novel_{cam}"])
+            fa, fb = a.frames[cam].astype(int), b.frames[cam].astype(int)
+            np.testing.assert_array_equal(fb[m == 255], fa[m == 255])  # the object itself is not shadowed
+            assert (fb <= fa + 1).all()
+            lit = (m == 0) & (fa.sum(-1) > 150)
+            ratio = (fb.sum(-1) + 1.5)[lit] / (fa.sum(-1) + 1.5)[lit]
+            assert (ratio > k - 0.05).all()
+            darker += int((ratio < 0.95).sum())
+    assert darker > 500
+    plain = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="plain_sh"))[0]["out"])
+    off = DatasetReader(run_augment(_cfg(root, demos, model, cache, out="plain_off", shadow=False))[0]["out"])
+    for i in plain.indices:  # no light known, no blob asked for: the shadow option changes nothing
+        a, b = off.load(i), plain.load(i)
+        for cam in a.frames:
+            np.testing.assert_array_equal(a.frames[cam], b.frames[cam])
+
+
 def test_an_mjcf_without_a_shadow_light_says_so_and_draws_no_shadow(lab):
     import re
 

@@ -40,9 +40,16 @@ class AugmentConfig:
     noise off). 3x faster on objects that fill the wrist view; fidelity against the lab's ground truth unchanged
     within 0.04 dB and 0.003 IoU (docs/benchmarks/augment_bench.md)."""
     shadow: bool = True
-    """Draw a soft contact shadow on the support plane under the novel object."""
+    """With --gripper-mjcf and a shadow-casting light in it: draw the novel object's shadow on the support plane,
+    cast from that light through the model's density, at the darkness measured on the episode's table
+    (augment/object_shadow.py; place_in_chest static view +0.25 to +0.3 dB on the carton and the can). Without
+    a known light no shadow is drawn, unless --contact-shadow."""
+    contact_shadow: bool = False
+    """With --shadow where no light is known: a soft contact blob under the object (ambient occlusion). Off by default: against
+    the lab's ground truth it cost 0.6-2.0 dB wrist PSNR on place_in_chest (the lab, as MuJoCo, has no ambient
+    occlusion; its shadows are cast)."""
     shadow_strength: float = 0.35
-    """Darkening at the centre of the contact shadow (0..1)."""
+    """Darkening at the centre of the contact blob (0..1)."""
     jitter: float = 0.0
     """Colour jitter of the novel object per episode (0 = off; 0.2 = +-20% brightness/contrast/saturation)."""
     match_exposure: bool = True
@@ -105,6 +112,7 @@ class AugmentConfig:
             noise_r_rad=math.radians(self.noise_r_deg),
             reuse_renders=self.reuse_renders,
             shadow=self.shadow,
+            contact_shadow=self.contact_shadow,
             shadow_strength=self.shadow_strength,
             jitter=self.jitter,
             match_exposure=self.match_exposure,

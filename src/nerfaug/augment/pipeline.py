@@ -144,9 +144,11 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
     todo = [i for i in reader.indices if i not in set(writer.indices)]
     opts = _render_options(cfg, cache)
     refit = state["refit"]
-    if opts.gripper_shadow and refit is not None and next(iter(refit.renderers.values())).shadow_light() is None:
-        warnings.warn(f"augment: {cfg.gripper_mjcf} has no shadow-casting light in its world body, so the gripper's "
-                      "shadow is not drawn (add the room's main light to it, or pass --no-gripper-shadow)")
+    if (opts.gripper_shadow or opts.shadow) and refit is not None and \
+            next(iter(refit.renderers.values())).shadow_light() is None:
+        warnings.warn(f"augment: {cfg.gripper_mjcf} has no shadow-casting light in its world body, so neither the "
+                      "gripper's shadow nor the novel object's is drawn (add the room's main light to it, or pass "
+                      "--no-gripper-shadow --no-shadow)")
     lost = cache.meta.get("original")  # once here, not in every worker that opens the cache
     if refit is not None and lost and refit.points_original is None:
         warnings.warn(f"augment: the erase cache {cache.root} was made with the original object's model {lost}, which "

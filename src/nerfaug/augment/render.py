@@ -10,6 +10,7 @@ import torch
 
 from nerfaug.augment import composite as C
 from nerfaug.augment import model_info
+from nerfaug.augment import object_shadow as OS
 from nerfaug.augment.gripper_shadow import shade
 from nerfaug.augment.render_reuse import noisy_renderer
 from nerfaug.augment.trajectory import camera_poses
@@ -25,6 +26,7 @@ class RenderOptions:
     noise_t_m: float = 0.002
     noise_r_rad: float = 0.01
     shadow: bool = True
+    contact_shadow: bool = False
     shadow_strength: float = 0.35
     jitter: float = 0.0
     match_exposure: bool = True
@@ -121,7 +123,7 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
     jit = _jitter_factors(rng, opts.jitter)
     w_new = None if refit is None else _novel_opening(refit, episode, T_wo, events, opts)
     cast = _cast_shadow(refit, meta, episode, T_wo, w_new, cache_entry, poses) if w_new is not None and \
-        opts.gripper_shadow else None
+        (opts.gripper_shadow or opts.shadow) else None  # the light and its darkness: both shadows need them
     if info is not None:
         info["gripper_shadow_darkness"] = None if cast is None else cast.darkness
     frames, masks = {}, {}
@@ -166,7 +168,7 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
             rgb = rgb * torch.as_tensor(np.asarray(gain[s:e], np.float32), device=dev)[:, None, None, None]
         if jit != (1.0, 1.0, 1.0, 0.0):
             rgb = C.color_jitter(rgb, *jit)
-        if cast is not None:
+        if cast is not None and opts.gripper_shadow:
             rgb = rgb * shade(depth.to(dev), alpha.to(dev), torch.tensor(T_wc[s:e], dtype=torch.float32, device=dev),
                               rays, cast.light, cast.boxes_at(s, e), cast.darkness)[..., None]
         bg = torch.from_numpy(bg_u8[s:e]).to(dev).float() / 255.0
@@ -174,7 +176,11 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
         if occ is not None and occ_depth is not None:
             occ = C.occluder_in_front(occ, torch.from_numpy(occ_depth[s:e].astype(np.float32)).to(dev), depth.to(dev),
                                       bias_m=opts.finger_depth_bias_m)
-        if opts.shadow:
+        if opts.shadow and cast is not None:  # the light is known: the object's own cast shadow
+            sh = OS.cast_on_plane(model, torch.tensor(T_wo[s:e], device=dev), K_inv, torch.tensor(T_wc[s:e], device=dev),
+                                  intr.height, intr.width, support_z, cast.light, cast.boxes_at(s, e))
+            bg = C.apply_shadow(bg, (1 - cast.darkness) * sh * (1 - alpha.to(dev)), occ)
+        elif opts.shadow and opts.contact_shadow:
             sh = C.contact_shadow(K_inv, torch.tensor(T_wc[s:e], device=dev), torch.tensor(T_wo[s:e], device=dev),
                                   intr.height, intr.width, support_z, half_xy, strength=opts.shadow_strength)
             bg = C.apply_shadow(bg, sh * (1 - alpha.to(dev)), occ)
