@@ -45,9 +45,9 @@ class AugmentConfig:
     (augment/object_shadow.py; place_in_chest static view +0.25 to +0.3 dB on the carton and the can). Without
     a known light no shadow is drawn, unless --contact-shadow."""
     contact_shadow: bool = False
-    """With --shadow where no light is known: a soft contact blob under the object (ambient occlusion). Off by default: against
-    the lab's ground truth it cost 0.6-2.0 dB wrist PSNR on place_in_chest (the lab, as MuJoCo, has no ambient
-    occlusion; its shadows are cast)."""
+    """With --shadow where no light is known: a soft contact blob under the object (ambient occlusion). Off by
+    default: against the lab's ground truth it cost 0.6-2.0 dB wrist PSNR on place_in_chest (the lab, as MuJoCo,
+    has no ambient occlusion; its shadows are cast)."""
     shadow_strength: float = 0.35
     """Darkening at the centre of the contact blob (0..1)."""
     jitter: float = 0.0

@@ -4,9 +4,9 @@ The erased frames lost the original object's shadow; the novel object's must fal
 throws it. With the gripper's MJCF its shadow-casting light is known (`segment.gripper_render.shadow_light`), and
 so is the shadow's darkness on this table (`augment.gripper_shadow.darkness`, measured on the gripper's own shadow
 per episode). Each pixel that sees the support plane gets the share of the light the novel object stops between
-its plane point and the light: Beer-Lambert through the model's density, sampled every occupancy cell inside
-the box of its dense cells (`density_grid`: the field's mean per cell, so the faint haze a render sees through adds up to
-nothing). Without a light, `composite.contact_shadow`'s soft blob can stand in (`--contact-shadow`).
+its plane point and the light: Beer-Lambert through the model's density, sampled every occupancy cell inside the
+box of its dense cells (`density_grid`: the field's mean per cell, so the faint haze a render sees through adds up
+to nothing). Without a light, `composite.contact_shadow`'s soft blob can stand in (`--contact-shadow`).
 World +z is up (the support plane's normal), as everywhere in nerfaug.
 """
 
@@ -41,7 +41,8 @@ def density_grid(model, samples: int = 4, chunk: int = 1 << 17) -> tuple[torch.T
     grid = torch.zeros(occ.dims, device=centres.device)
     grid[occ.occ] = acc / samples
     idx = torch.nonzero(grid * occ.cell > HAZE)  # the box that matters: the haze outside it stops < 1 % a cell
-    box = None if not idx.shape[0] else (occ.box_min + idx.amin(0) * occ.cell, occ.box_min + (idx.amax(0) + 1) * occ.cell)
+    box = None if not idx.shape[0] else (occ.box_min + idx.amin(0) * occ.cell,
+                                         occ.box_min + (idx.amax(0) + 1) * occ.cell)
     model._shadow_density = grid, box
     return model._shadow_density
 

@@ -177,8 +177,9 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
             occ = C.occluder_in_front(occ, torch.from_numpy(occ_depth[s:e].astype(np.float32)).to(dev), depth.to(dev),
                                       bias_m=opts.finger_depth_bias_m)
         if opts.shadow and cast is not None:  # the light is known: the object's own cast shadow
-            sh = OS.cast_on_plane(model, torch.tensor(T_wo[s:e], device=dev), K_inv, torch.tensor(T_wc[s:e], device=dev),
-                                  intr.height, intr.width, support_z, cast.light, cast.boxes_at(s, e))
+            sh = OS.cast_on_plane(model, torch.tensor(T_wo[s:e], device=dev), K_inv,
+                                  torch.tensor(T_wc[s:e], device=dev), intr.height, intr.width, support_z, cast.light,
+                                  cast.boxes_at(s, e))
             bg = C.apply_shadow(bg, (1 - cast.darkness) * sh * (1 - alpha.to(dev)), occ)
         elif opts.shadow and opts.contact_shadow:
             sh = C.contact_shadow(K_inv, torch.tensor(T_wc[s:e], device=dev), torch.tensor(T_wo[s:e], device=dev),
