@@ -145,3 +145,12 @@ def test_fast_hidden_layer_matches_the_feature_concatenation_reference():
     g_fast, = torch.autograd.grad(fast.square().sum(), field.planes[1])
     np.testing.assert_allclose(g_fast.numpy(), g_ref.numpy(), atol=1e-4)
     assert float(g_ref.abs().max()) > 0
+
+
+def test_a_per_cell_grid_is_read_at_the_cell_a_point_falls_in_and_zero_outside():
+    from nerfaug.nerf.occupancy import OccupancyGrid
+
+    occ = OccupancyGrid(torch.tensor([0.0, 0.0, 0.0]), 0.5, (2, 3, 4))
+    values = torch.arange(24, dtype=torch.float32).reshape(2, 3, 4)
+    x = torch.tensor([[0.1, 0.1, 0.1], [0.7, 1.2, 1.9], [0.9, 1.4, 1.99], [-0.1, 0.2, 0.2], [0.2, 0.2, 2.1]])
+    assert occ.lookup(values, x).tolist() == [0.0, values[1, 2, 3].item(), values[1, 2, 3].item(), 0.0, 0.0]

@@ -73,11 +73,7 @@ def opacity_towards(P_obj: torch.Tensor, towards_obj: torch.Tensor, directional:
     n = int(min(MAX_SAMPLES, max(2, float(((t1 - t0)[i] * length[i]).max()) / occ.cell + 1)))
     u = (torch.arange(n, device=P_obj.device, dtype=P_obj.dtype) + 0.5) / n
     t = t0[i, None] + (t1 - t0)[i, None] * u[None]
-    g = ((P_obj[i, None] + t[..., None] * d[i, None]).float() - occ.box_min) / occ.cell
-    dims = torch.tensor(occ.dims, device=g.device)
-    inside = ((g >= 0) & (g < dims)).all(-1)
-    k = torch.minimum(g.clamp_min(0).long(), dims - 1)
-    s = torch.where(inside, sigma[k[..., 0], k[..., 1], k[..., 2]], torch.zeros_like(g[..., 0]))
+    s = occ.lookup(sigma, (P_obj[i, None] + t[..., None] * d[i, None]).float())
     step = ((t1 - t0)[i] * length[i] / n).float()
     out[i] = 1.0 - torch.exp(-(s.sum(-1) * step))
     return out
@@ -102,17 +98,17 @@ def cast_on_plane(model, T_world_obj: torch.Tensor, K_inv: torch.Tensor, T_world
     p, valid = plane_hits(K_inv.to(dt) @ S, T_world_cam.to(dt), h, w, support_z)
     T_ow = torch.linalg.inv(T_world_obj.to(dt))
     src = torch.as_tensor(light[0], dtype=dt, device=p.device)
+    boxes = None if gripper_boxes is None else [torch.as_tensor(x, dtype=dt, device=p.device) for x in gripper_boxes]
     out = torch.zeros(p.shape[:3], dtype=torch.float32, device=p.device)
     for b in range(p.shape[0]):
         idx = torch.nonzero(valid[b].reshape(-1)).squeeze(-1)
-        P = p[b].reshape(-1, 3)[idx] @ T_ow[b, :3, :3].T + T_ow[b, :3, 3]
+        P_world = p[b].reshape(-1, 3)[idx]
         L = T_ow[b, :3, :3] @ src if light[1] else T_ow[b, :3, :3] @ src + T_ow[b, :3, 3]
-        a = opacity_towards(P, L, light[1], model.occ, density)
-        if gripper_boxes is not None and bool((a > 0.01).any()):
-            c, R, hs = (torch.as_tensor(x, dtype=dt, device=p.device) for x in gripper_boxes)
-            j = torch.nonzero(a > 0.01).squeeze(-1)
-            a[j] = torch.where(segment_blocked(p[b].reshape(-1, 3)[idx[j]], src, light[1], c[b], R[b], hs), 0.0, a[j])
+        a = opacity_towards(P_world @ T_ow[b, :3, :3].T + T_ow[b, :3, 3], L, light[1], model.occ, density)
+        j = torch.nonzero(a > 0.01).squeeze(-1)
+        if boxes is not None and j.numel():
+            a[j] = torch.where(segment_blocked(P_world[j], src, light[1], boxes[0][b], boxes[1][b], boxes[2]), 0.0, a[j])
         out[b].view(-1)[idx] = a
-    if stride > 1:
-        out = F.interpolate(out[:, None], scale_factor=stride, mode="bilinear", align_corners=False)[:, 0, :H, :W]
-    return F.avg_pool2d(out[:, None], 3, stride=1, padding=1, count_include_pad=False)[:, 0] if stride == 1 else out
+    if stride == 1:  # a shadow map's filtered edge: softened over about a pixel
+        return F.avg_pool2d(out[:, None], 3, stride=1, padding=1, count_include_pad=False)[:, 0]
+    return F.interpolate(out[:, None], scale_factor=stride, mode="bilinear", align_corners=False)[:, 0, :H, :W]

@@ -67,6 +67,11 @@ class OccupancyGrid(nn.Module):
         lin, inside = self._linear(x)
         return self.occ.reshape(-1)[lin] & inside
 
+    def lookup(self, values: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """A per-cell grid `values` [X, Y, Z] read at points x [..., 3] (nearest cell) -> [...] (0 outside)."""
+        lin, inside = self._linear(x)
+        return torch.where(inside, values.reshape(-1)[lin], torch.zeros((), dtype=values.dtype, device=values.device))
+
     def set_prior(self, prior: torch.Tensor) -> None:
         """Cells outside `prior` (e.g. a visual hull) stay empty for good."""
         self.prior.copy_(prior)
