@@ -112,11 +112,10 @@ def test_the_fingers_are_redrawn_in_the_static_camera_too(lab):
     fit = DatasetReader(run_augment(AugmentConfig(out=root / "fit", gripper_mjcf=xml, gripper_shadow=False,
                                                   **kw))[0]["out"])
     m, orig = ObjectModel.load(novel), ObjectModel.load(original)
-    pts, pts_o = Fg.solid_points(m), Fg.solid_points(orig)
     ep, entry, a, b = DatasetReader(demos).load(0), EraseCache(cache).load(0), plain.load(0), fit.load(0)
     w_new = Fg.novel_opening(ep.gripper_opening, entry["grasp_events"], ep.T_world_gripper, entry["T_world_obj"],
-                             lambda T_go: Fg.grasp_width_m(pts, T_go, *pads, float(m.occ.cell)),
-                             lambda T_go: Fg.grasp_width_m(pts_o, T_go, *pads, float(orig.occ.cell)))
+                             lambda T_go: Fg.pad_contact_width_m(m, T_go, *pads, 0.0525),
+                             lambda T_go: Fg.pad_contact_width_m(orig, T_go, *pads, 0.0525))
     same = np.abs(w_new - ep.gripper_opening) <= 5e-4
     ts = np.nonzero(~same)[0]
     assert len(ts) > 3

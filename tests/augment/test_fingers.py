@@ -2,25 +2,50 @@
 
 import numpy as np
 
-from nerfaug.augment.fingers import grasp_width_m, novel_opening, refit
+import torch
+
+from nerfaug.augment.fingers import SURFACE_TAU, novel_opening, pad_contact_width_m, refit
 from nerfaug.geometry.pose_chain import GraspEvent
 from nerfaug.geometry.se3 import make_T, rot_z
 
-CELL = 0.001
+class _BoxModel:
+    """A model whose density is `sigma` per metre inside an axis-aligned box of half sizes `half` (object frame)."""
+
+    device = torch.device("cpu")
+
+    def __init__(self, half, sigma=1e5):
+        self.half, self.sigma = torch.tensor(half), sigma
+
+    def field(self, x):
+        inside = (x.abs() <= self.half).all(-1)
+        return torch.where(inside, self.sigma, 0.0), torch.zeros_like(x)
 
 
-def _box_points(hx, hy, hz):
-    g = [np.arange(-h + CELL / 2, h, CELL) for h in (hx, hy, hz)]
-    return np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3)
-
-
-def test_grasp_width_is_the_extent_between_the_pads():
-    pts = _box_points(0.02, 0.01, 0.04)  # 4 cm along x, 2 cm along y, 8 cm tall, centred on the tool centre point
-    assert abs(grasp_width_m(pts, np.eye(4), 0.011, 0.019, CELL) - 0.02) < 1e-9
+def test_pad_contact_width_is_the_extent_between_the_pads():
+    box = _BoxModel((0.02, 0.01, 0.04))  # 4 cm along x, 2 cm along y, 8 cm tall, centred on the tool centre point
+    step = 5e-4
+    # a dense box: each pad stops within one step of its face (the ray's optical depth reaches SURFACE_TAU there)
+    assert abs(pad_contact_width_m(box, np.eye(4), 0.011, 0.019, 0.0525, step_m=step) - 0.02) <= 2 * step
     turned = make_T(rot_z(np.pi / 2), [0.0, 0.0, 0.0])  # the 4 cm side now across the pads
-    assert abs(grasp_width_m(pts, turned, 0.011, 0.019, CELL) - 0.04) < 1e-9
+    assert abs(pad_contact_width_m(box, turned, 0.011, 0.019, 0.0525, step_m=step) - 0.04) <= 2 * step
     below = make_T(np.eye(3), [0.0, 0.0, 0.1])  # the object 10 cm beyond the fingertips: nothing between the pads
-    assert grasp_width_m(pts, below, 0.011, 0.019, CELL) is None
+    assert pad_contact_width_m(box, below, 0.011, 0.019, 0.0525) is None
+
+
+def test_a_pad_stops_where_the_optical_depth_reaches_the_surface_threshold():
+    # a soft slab: sigma 100 / m, so the ray's optical depth reaches SURFACE_TAU = 0.3 after 3 mm inside each face
+    slab = _BoxModel((0.02, 0.01, 0.04), sigma=100.0)
+    w = pad_contact_width_m(slab, np.eye(4), 0.011, 0.019, 0.0525, step_m=1e-4)
+    assert abs(w - (0.02 - 2 * SURFACE_TAU / 100.0)) <= 4e-4
+    # the widest point between the pads stops the pad: a thin fin standing out 5 mm on one side
+    class _Fin(_BoxModel):
+        def field(self, x):
+            s, c = super().field(x)
+            fin = (x[:, 1] > 0) & (x[:, 1] <= 0.015) & (x[:, 0].abs() < 0.002) & (x[:, 2].abs() < 0.002)
+            return torch.where(fin, self.sigma, s), c
+
+    assert abs(pad_contact_width_m(_Fin((0.02, 0.01, 0.04)), np.eye(4), 0.011, 0.019, 0.0525, step_m=2.5e-4)
+               - 0.025) <= 5e-4
 
 
 def _signal():

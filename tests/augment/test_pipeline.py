@@ -180,13 +180,12 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
                                          pad_half_xz_m=PADS, gripper_shadow=False))[0]["out"])
     assert fit.meta.extra["provenance"]["gripper_mjcf"]["path"] == str(xml.resolve())
     m, cam = ObjectModel.load(model), fit.meta.cameras[0]
-    pts = Fg.solid_points(m)
     r = GripperRenderer(GripperMJCF(xml), cam.name, cam.intrinsics, cam.T_gripper_cam)
     moved = 0
     for i in fit.indices:
         ep, a, b, entry = DatasetReader(demos).load(i), plain.load(i), fit.load(i), EraseCache(cache).load(i)
         w_new = Fg.novel_opening(ep.gripper_opening, entry["grasp_events"], ep.T_world_gripper, entry["T_world_obj"],
-                                 lambda T_go: Fg.grasp_width_m(pts, T_go, *PADS, float(m.occ.cell)))
+                                 lambda T_go: Fg.pad_contact_width_m(m, T_go, *PADS, 0.0525))
         same = np.abs(w_new - ep.gripper_opening) <= 5e-4
         np.testing.assert_array_equal(b.frames["wrist"][same], a.frames["wrist"][same])
         ts = np.nonzero(~same)[0]

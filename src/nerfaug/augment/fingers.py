@@ -1,8 +1,8 @@
 """The fingers closed on the novel object: its grasp width, the opening over time, and the redrawn layers.
 
 While an object is held the demo shows the fingers where the original object stopped them. The novel object,
-put in the original's canonical frame, stops them at its own width across the pads (`grasp_width_m`, from its
-NeRF's solid cells between the pads). `novel_opening` gives each frame's opening: the demo's outside the grasps;
+put in the original's canonical frame, stops them at its own width across the pads (`pad_contact_width_m`, rays
+over the pads' faces through its NeRF's density). `novel_opening` gives each frame's opening: the demo's outside the grasps;
 inside them the demo's shifted by how much narrower (or wider) the novel object is than the original there, when
 the original's model is known (the pads' give and the model's error cancel: the lab's soup can measures 6.27 cm
 where the pads stop at 6.01), else the novel width itself; reached at the fingers' own speed (the fastest the
@@ -13,34 +13,49 @@ background, the pixels they come to get the rendered fingers, which also become 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
 from nerfaug.geometry.se3 import inv_T
 
-LN2 = 0.6931471805599453
+SURFACE_TAU = 0.3  # optical depth along a pad's ray at which it meets the object (1 - T = 26 %: the surface's onset)
 
 
-def solid_points(model) -> np.ndarray:
-    """Centres [V, 3] (object frame, metres) of occupied cells dense enough to make one cell half opaque."""
-    occ = model.occ
-    c = occ.cell_centres()[occ.occ]
-    if c.shape[0] == 0:
-        return np.zeros((0, 3))
-    with torch.no_grad():
-        sigma = torch.cat([model.field(c[i:i + (1 << 16)])[0] for i in range(0, c.shape[0], 1 << 16)])
-    return c[sigma.reshape(-1) * occ.cell > LN2].cpu().numpy().astype(np.float64)
+@torch.no_grad()
+def pad_contact_width_m(model, T_gripper_obj: np.ndarray, pad_half_x_m: float, pad_half_z_m: float, reach_m: float,
+                        spacing_m: float = 0.01, step_m: float = 5e-4) -> float | None:
+    """Opening at which both pads touch the object (metres): for each pad, rays at most `spacing_m` apart (at least
+    5 a side: 5 x 5 on the lab's pads, as `sim.groundtruth.pad_contact` casts on the mesh) over its face (|x|, |z|
+    within the pad's half sizes of the tool centre point) run along the closing axis from `reach_m` out (beyond the
+    open pad) inwards through the model's density, every `step_m`; a ray stops where its optical depth reaches
+    SURFACE_TAU, and the pad stops at the ray that stops first (the object's widest point between the pads).
+    None when every ray of a pad misses. (Rays 2 mm apart read 0.5-1.0 mm wider on four of the five objects below:
+    the widest of many rays is the NeRF's noisiest.)
 
-
-def grasp_width_m(points_obj: np.ndarray, T_gripper_obj: np.ndarray, pad_half_x_m: float, pad_half_z_m: float,
-                  cell_m: float) -> float | None:
-    """Extent along the closing axis (gripper y) of the solid points between the pads (|x|, |z| within the pad's
-    half sizes of the tool centre point). None when nothing is there (the fingers would close on nothing)."""
-    p = points_obj @ T_gripper_obj[:3, :3].T + T_gripper_obj[:3, 3]
-    sel = (np.abs(p[:, 0]) <= pad_half_x_m) & (np.abs(p[:, 2]) <= pad_half_z_m)
-    if not sel.any():
-        return None
-    return float(p[sel, 1].max() - p[sel, 1].min() + cell_m)
+    The opening it gives against the lab's pads closed on the mesh, while held: 0.1-0.2 mm wide on three of five
+    objects, 1.5 mm wide and 1.7 mm narrow on the others, where the extent of the solid occupancy cells it replaced
+    was 1.6-4.0 mm wide on four (the redrawn pads 1-2 px off in the wrist view; docs/benchmarks/augment_bench.md)."""
+    dev = model.device
+    travel = torch.arange(0.0, 2 * reach_m, step_m, dtype=torch.float64, device=dev)
+    u, v = (torch.linspace(-h, h, max(5, math.ceil(2 * h / spacing_m) + 1), dtype=torch.float64, device=dev)
+            for h in (pad_half_x_m, pad_half_z_m))
+    xz = torch.stack(torch.meshgrid(u, v, indexing="ij"), -1).reshape(-1, 1, 2).expand(-1, len(travel), 2)
+    T_og = torch.as_tensor(inv_T(T_gripper_obj), dtype=torch.float64, device=dev)
+    faces = []
+    for side in (1.0, -1.0):  # +y: the left pad; the ray runs towards -side
+        y = (side * (reach_m - travel)).expand(xz.shape[0], -1)
+        p = torch.stack([xz[..., 0], y, xz[..., 1]], -1)  # gripper frame
+        x_obj = (p @ T_og[:3, :3].T + T_og[:3, 3]).reshape(-1, 3).float()
+        sigma = torch.cat([model.field(x_obj[i:i + (1 << 17)])[0] for i in range(0, len(x_obj), 1 << 17)])
+        sigma = sigma.reshape(y.shape).double()
+        hit = torch.cumsum(sigma * step_m, -1) >= SURFACE_TAU
+        ok = hit.any(-1)
+        if not bool(ok.any()):
+            return None
+        faces.append(float((reach_m - travel[hit.float().argmax(-1)[ok]]).max()))  # the face's distance from the TCP
+    return faces[0] + faces[1]
 
 
 def novel_opening(opening: np.ndarray, events, T_world_gripper: np.ndarray, T_world_obj: np.ndarray,

@@ -43,7 +43,6 @@ def _finger_refit(cfg: AugmentConfig, meta, cache, model) -> FingerRefit | None:
     """Renderers of the fingers for every camera (wrist and static), when a gripper MJCF is given."""
     if cfg.gripper_mjcf is None:
         return None
-    from nerfaug.augment.fingers import solid_points
     from nerfaug.segment.gripper_render import gripper_renderers
 
     renderers = gripper_renderers(cfg.gripper_mjcf, meta.cameras)
@@ -52,10 +51,7 @@ def _finger_refit(cfg: AugmentConfig, meta, cache, model) -> FingerRefit | None:
         from nerfaug.inpaint.background import BackgroundModel
 
         background = BackgroundModel.load(cache.root / "background", cfg.device)
-    original = _original_model(cache, cfg.device)
-    return FingerRefit(renderers, background, solid_points(model), float(model.occ.cell),
-                       None if original is None else solid_points(original),
-                       0.0 if original is None else float(original.occ.cell))
+    return FingerRefit(renderers, background, model, _original_model(cache, cfg.device))
 
 
 def _original_model(cache, device: str):
@@ -150,7 +146,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
                       "gripper's shadow nor the novel object's is drawn (add the room's main light to it, or pass "
                       "--no-gripper-shadow --no-shadow)")
     lost = cache.meta.get("original")  # once here, not in every worker that opens the cache
-    if refit is not None and lost and refit.points_original is None:
+    if refit is not None and lost and refit.original is None:
         warnings.warn(f"augment: the erase cache {cache.root} was made with the original object's model {lost}, which "
                       f"is {'changed since' if (Path(lost) / 'config.json').is_file() else 'not there'}: the fingers "
                       f"close to the novel object's width alone, not to the demo's opening plus the two objects' "

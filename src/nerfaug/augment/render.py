@@ -98,14 +98,13 @@ class CastShadow:
 class FingerRefit:
     """What redrawing the fingers at the novel object's width needs (`augment.fingers`), opened once per worker:
     a `segment.gripper_render.GripperRenderer` per camera, the erase cache's background model (None: the
-    pixels the fingers leave are inpainted), the novel object's solid points and the original's (None: unknown)."""
+    pixels the fingers leave are inpainted), the novel object's model and the original's (None: unknown), whose
+    densities the pads close on."""
 
     renderers: dict
     background: object
-    points_obj: np.ndarray
-    cell_m: float
-    points_original: np.ndarray | None = None
-    cell_original_m: float = 0.0
+    model: object
+    original: object = None
 
 
 def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions, seed: int,
@@ -196,10 +195,11 @@ def _novel_opening(refit: FingerRefit, episode, T_wo, events, opts) -> np.ndarra
     from nerfaug.augment import fingers as Fg
 
     px, pz = opts.pad_half_xz_m
-    width = lambda T_go: Fg.grasp_width_m(refit.points_obj, T_go, px, pz, refit.cell_m)  # noqa: E731
+    reach = 0.5 * next(iter(refit.renderers.values())).spec.max_opening_m + 0.01  # rays start beyond the open pads
+    width = lambda T_go: Fg.pad_contact_width_m(refit.model, T_go, px, pz, reach)  # noqa: E731
     ref = None
-    if refit.points_original is not None:
-        ref = lambda T_go: Fg.grasp_width_m(refit.points_original, T_go, px, pz, refit.cell_original_m)  # noqa: E731
+    if refit.original is not None:
+        ref = lambda T_go: Fg.pad_contact_width_m(refit.original, T_go, px, pz, reach)  # noqa: E731
     return Fg.novel_opening(np.asarray(episode.gripper_opening, np.float64), events, episode.T_world_gripper, T_wo,
                             width, ref)
 
