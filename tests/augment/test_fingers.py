@@ -1,12 +1,12 @@
 """The novel object's grasp width, the fingers' opening over time, and the layer swap, by hand."""
 
 import numpy as np
-
 import torch
 
 from nerfaug.augment.fingers import SURFACE_TAU, novel_opening, pad_contact_width_m, refit
 from nerfaug.geometry.pose_chain import GraspEvent
 from nerfaug.geometry.se3 import make_T, rot_z
+
 
 class _BoxModel:
     """A model whose density is `sigma` per metre inside an axis-aligned box of half sizes `half` (object frame)."""

@@ -2,11 +2,10 @@
 
 While an object is held the demo shows the fingers where the original object stopped them. The novel object,
 put in the original's canonical frame, stops them at its own width across the pads (`pad_contact_width_m`, rays
-over the pads' faces through its NeRF's density). `novel_opening` gives each frame's opening: the demo's outside the grasps;
-inside them the demo's shifted by how much narrower (or wider) the novel object is than the original there, when
-the original's model is known (the pads' give and the model's error cancel: the lab's soup can measures 6.27 cm
-where the pads stop at 6.01), else the novel width itself; reached at the fingers' own speed (the fastest the
-demo's opening ever changes).
+over the pads' faces through its NeRF's density). `novel_opening` gives each frame's opening: the demo's outside
+the grasps; inside them the demo's shifted by how much narrower (or wider) the novel object is than the original
+there, when the original's model is known (the pads' give and the model's error cancel), else the novel width
+itself; reached at the fingers' own speed (the fastest the demo's opening ever changes).
 `refit` swaps the demo's fingers for the rendered ones (`segment.gripper_render`): the pixels they leave get the
 background, the pixels they come to get the rendered fingers, which also become the occluder (with depth).
 """
