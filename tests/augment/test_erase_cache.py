@@ -15,6 +15,7 @@ def _entry(T=5, seed=0):
             "mask_gripper": {"wrist": (rng.random((T, 8, 8)) > 0.8).astype(np.uint8) * 255},
             "depth_gripper": {"wrist": rng.uniform(0.0, 0.2, (T, 8, 8)).astype(np.float16)},
             "exposure_gain": {"wrist": rng.uniform(0.5, 1.5, T).astype(np.float32)},
+            "exposure_gain_lit": {"wrist": rng.uniform(0.5, 1.5, T).astype(np.float32)},
             "T_world_obj": np.repeat(np.eye(4)[None], T, 0), "grasp_events": [GraspEvent(1, 4, True)]}
 
 
@@ -36,7 +37,7 @@ def test_episode_round_trip(tmp_path):
     write_episode(tmp_path, 0, e)
     _finish(tmp_path)
     got = EraseCache(tmp_path).load(0)
-    for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper", "exposure_gain"):
+    for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper", "exposure_gain", "exposure_gain_lit"):
         np.testing.assert_array_equal(got[group]["wrist"], e[group]["wrist"])
     np.testing.assert_array_equal(got["T_world_obj"], e["T_world_obj"])
     assert got["grasp_events"] == [GraspEvent(1, 4, True)]

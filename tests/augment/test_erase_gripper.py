@@ -1,5 +1,6 @@
 """Erase with the gripper's MJCF on a real lab episode (wrist + static camera): the occluder masks rendered from
-it against the lab's own gripper masks, their depth, and the refusal of an MJCF that does not fit."""
+it against the lab's own gripper masks, their depth, the refusal of an MJCF that does not fit, and what its light
+tells: the original's cast shadow lifted, the gripper's shadow left out of the exposure gain."""
 
 from pathlib import Path
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 
 from nerfaug.augment.erase import EraseCache, EraseConfig, run_erase
+from nerfaug.augment.erase_stages import unshadow
 from nerfaug.data.episodes import DatasetReader
 
 SIZE = 48
@@ -120,7 +122,46 @@ def test_the_fingers_are_redrawn_in_the_static_camera_too(lab):
     ts = np.nonzero(~same)[0]
     assert len(ts) > 3
     np.testing.assert_array_equal(b.frames["static"][same], a.frames["static"][same])
-    mask, rgb, _ = gripper_renderers(xml, fit.meta.cameras)["static"].render(ep.T_world_gripper[ts], w_new[ts])
-    shown = mask & (b.extras["mask_novel_static"][ts] == 0)
+    r = gripper_renderers(xml, fit.meta.cameras)["static"]
+    mask, rgb, _ = r.render(ep.T_world_gripper[ts], w_new[ts])
+    old, _, _ = r.render(ep.T_world_gripper[ts], ep.gripper_opening[ts], colour=False, depth=False)
+    left, redraw = Fg.moved(old, mask)
+    free = b.extras["mask_novel_static"][ts] == 0
+    shown = redraw & free
     assert shown.sum() > 20
     np.testing.assert_array_equal(b.frames["static"][ts][shown], rgb[shown])
+    kept = old & mask & ~redraw & ~left & free & (a.extras["mask_novel_static"][ts] == 0)  # the demo's fingers kept
+    assert kept.sum() > 20
+    np.testing.assert_array_equal(b.frames["static"][ts][kept], a.frames["static"][ts][kept])
+
+
+def test_the_originals_cast_shadow_is_lifted_and_the_gripper_shadow_left_out_of_its_gain(lab):
+    """With the MJCF's key light the erase cache's object-free frames lose the original's shadow on the table
+    (nearer the empty scene there than the demo's own frames), and while the gripper shades the held original its
+    exposure gain without that shadow is the higher one."""
+    from nerfaug.augment.erase import _stage_ok, _unpack_stage
+    from nerfaug.augment.erase_cache import stage_file
+
+    root, demos, model, xml = lab
+    run_erase(EraseConfig(dataset=demos, out=root / "cache", original=model, gripper_mjcf=xml, fill="telea"))
+    meta, ep = DatasetReader(demos).meta, DatasetReader(demos).load(0)
+    st = _unpack_stage(_stage_ok(stage_file(root / "cache", 0)), meta)
+    entry, g = EraseCache(root / "cache").load(0), DatasetReader(root / "gt" / "no_object").load(0)
+    # the wrist view (the static one sees the 48 px lab's shadow as a few pixels)
+    where = (st["shadow"]["wrist"] > 60) & (entry["mask_object"]["wrist"] == 0) & (entry["mask_gripper"]["wrist"] == 0)
+    assert where.sum() > 50
+    err = lambda x: np.abs(x.astype(float) - g.frames["wrist"].astype(float)).mean(-1)[where].mean()  # noqa: E731
+    assert err(entry["object_free"]["wrist"]) < 0.6 * err(ep.frames["wrist"])
+    gain, lit = entry["exposure_gain"]["wrist"], entry["exposure_gain_lit"]["wrist"]
+    shaded = gain < 0.8
+    assert shaded.sum() > 5 and (lit[shaded] > gain[shaded] + 0.1).all()
+
+
+def test_unshadow_divides_by_the_light_left():
+    frames = np.array([[[[100, 50, 200], [100, 50, 200]]]], np.uint8)  # [1, 1, 2, 3]
+    shadow = np.array([[[0, 128]]], np.uint8)  # half the light taken at the second pixel (128 / 255)
+    out = unshadow(frames, shadow)
+    left = 1 - 128 / 255
+    np.testing.assert_array_equal(out[0, 0, 0], [100, 50, 200])
+    np.testing.assert_array_equal(out[0, 0, 1], np.round(np.minimum(np.array([100, 50, 200]) / left, 255)))
+    assert unshadow(frames, None) is frames and unshadow(frames, np.zeros((1, 1, 2), np.uint8)) is frames

@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from nerfaug.augment.fingers import SURFACE_TAU, novel_opening, pad_contact_width_m, refit
+from nerfaug.augment.fingers import SURFACE_TAU, moved, novel_opening, pad_contact_width_m, refit
 from nerfaug.geometry.pose_chain import GraspEvent
 from nerfaug.geometry.se3 import make_T, rot_z
 
@@ -82,14 +82,30 @@ def test_with_the_originals_width_the_demos_opening_is_shifted_by_the_difference
 
 
 def test_refit_moves_the_fingers_and_the_occluder():
-    bg = np.full((1, 2, 3, 3), 10, np.uint8)
-    occ = np.array([[[255, 255, 0], [0, 0, 255]]], np.uint8)  # (0,0), (0,1) old fingers; (1,2) the palm
-    depth = np.array([[[0.1, 0.1, 0.0], [0.0, 0.0, 0.0]]], np.float32)
-    old = np.array([[[True, True, False], [False, False, False]]])
-    new = np.array([[[False, True, True], [False, False, False]]])
-    rgb, ndepth = np.full((1, 2, 3, 3), 200, np.uint8), np.full((1, 2, 3), 0.12, np.float32)
-    fill = np.full((1, 2, 3, 3), 50, np.uint8)
-    b, o, d = refit(bg, occ, depth, old, new, rgb, ndepth, fill)
-    np.testing.assert_array_equal(b[0, :, :, 0], [[50, 200, 200], [10, 10, 10]])
-    np.testing.assert_array_equal(o[0], [[0, 255, 255], [0, 0, 255]])
-    np.testing.assert_allclose(d[0], [[0.0, 0.12, 0.12], [0.0, 0.0, 0.0]])
+    bg = np.full((1, 3, 3, 3), 10, np.uint8)
+    occ = np.array([[[255, 255, 0], [0, 0, 0], [0, 0, 255]]], np.uint8)  # (0,0), (0,1) old fingers; (2,2) the palm
+    depth = np.array([[[0.1, 0.1, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]], np.float32)
+    old = np.zeros((1, 3, 3), bool)
+    old[0, 0, :2] = True
+    new = np.zeros((1, 3, 3), bool)
+    new[0, 0, 1:] = True
+    rgb, ndepth = np.full((1, 3, 3, 3), 200, np.uint8), np.full((1, 3, 3), 0.12, np.float32)
+    fill = np.full((1, 3, 3, 3), 50, np.uint8)
+    left, redraw = moved(old, new)
+    b, o, d = refit(bg, occ, depth, left, redraw, new, rgb, ndepth, fill)
+    np.testing.assert_array_equal(b[0, :, :, 0], [[50, 200, 200], [50, 50, 50], [10, 10, 10]])  # + the old rims
+    np.testing.assert_array_equal(o[0], [[0, 255, 255], [0, 0, 0], [0, 0, 255]])
+    np.testing.assert_allclose(d[0], [[0.0, 0.12, 0.12], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+
+def test_a_fingers_edge_that_stays_put_keeps_the_demos_pixels():
+    """A plate slides one pixel right: only its two side edges change; its top edge and the rim above it (the
+    demo's antialiased blend) are left as they are, where growing the old mask everywhere drew a rim of background."""
+    old = np.zeros((1, 8, 12), bool)
+    old[0, 3:, 2:8] = True
+    new = np.roll(old, 1, axis=2)
+    left, redraw = moved(old, new)
+    assert not left[0, 2, 4:7].any() and not redraw[0, 3:, 4:7].any()  # the rim above the top edge, the middle
+    assert left[0, 3:, 2].all() and left[0, 3:, 1].all()  # the column it leaves and the old rim beside it
+    assert redraw[0, 3:, 8].all() and redraw[0, 3:, 7].all()  # the column it comes to, and the new edge's rim
+    assert not (left & new).any()

@@ -193,7 +193,9 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
         if not len(ts):
             continue
         mask, rgb, _ = r.render(ep.T_world_gripper[ts], w_new[ts])
-        shown = mask & (b.extras["mask_novel_wrist"][ts] == 0)  # the new fingers, where the object is not over them
+        old, _, _ = r.render(ep.T_world_gripper[ts], ep.gripper_opening[ts], colour=False, depth=False)
+        # the new fingers where their picture changes (`fingers.moved`) and the object is not over them
+        shown = Fg.moved(old, mask)[1] & (b.extras["mask_novel_wrist"][ts] == 0)
         assert shown.sum() > 50
         np.testing.assert_array_equal(b.frames["wrist"][ts][shown], rgb[shown])
         assert (b.frames["wrist"][ts] != a.frames["wrist"][ts]).any(axis=-1).mean() > 0.01

@@ -43,7 +43,8 @@ def test_erase_episode_keeps_the_still_scene_in_front(tmp_path):
     err = np.where(obj, 200, 255).astype(np.uint8)  # the render is green: far from the wall's colour
     stage = {"T_world_obj": np.repeat(np.eye(4)[None], T, 0), "grasp_events": [],
              "mask": {"s": mask.astype(np.uint8) * 255}, "front": {"s": np.zeros((T, H, W), np.uint8)},
-             "gain": {"s": np.ones(T, np.float32)}, "depth": {"s": np.where(obj, 1.3, 0).astype(np.float16)},
+             "gain": {"s": np.ones(T, np.float32)}, "gain_lit": {"s": np.ones(T, np.float32)},
+             "depth": {"s": np.where(obj, 1.3, 0).astype(np.float16)},
              "render_err": {"s": err}}
     ep = Episode({"s": frames}, np.repeat(np.eye(4)[None], T, 0), np.full(T, 0.08), np.zeros((T, 7), np.float32))
     cfg = EraseConfig(dataset=tmp_path / "d", out=tmp_path / "o", roi_min=(0, 0, 0), roi_max=(1, 1, 1), fill="telea")

@@ -162,7 +162,10 @@ def _save_stage(path: Path, st: dict) -> None:
               "pose_fixes_json": np.array(json.dumps(st.get("pose_fixes", [])))}
     for cam, m in st["mask"].items():
         arrays[f"mask/{cam}"], arrays[f"front/{cam}"], arrays[f"gain/{cam}"] = m, st["front"][cam], st["gain"][cam]
+        arrays[f"gain_lit/{cam}"] = st["gain_lit"][cam]
         arrays[f"depth/{cam}"], arrays[f"render_err/{cam}"] = st["depth"][cam], st["render_err"][cam]
+    for cam, m in st.get("shadow", {}).items():
+        arrays[f"shadow/{cam}"] = m
     for cam, m in st.get("robot", {}).items():
         arrays[f"robot/{cam}"], arrays[f"robot_depth/{cam}"] = m, st["robot_depth"][cam]
         arrays[f"robot_behind/{cam}"] = st["robot_behind"][cam]
@@ -177,10 +180,11 @@ def _unpack_stage(d: dict, meta) -> dict:
             "mask": {c.name: d[f"mask/{c.name}"] for c in meta.cameras},
             "front": {c.name: d[f"front/{c.name}"] for c in meta.cameras},
             "gain": {c.name: d[f"gain/{c.name}"] for c in meta.cameras},
+            "gain_lit": {c.name: d[f"gain_lit/{c.name}"] for c in meta.cameras},
             "depth": {c.name: d[f"depth/{c.name}"] for c in meta.cameras},
             "render_err": {c.name: d[f"render_err/{c.name}"] for c in meta.cameras},
             **{g: {c.name: d[f"{g}/{c.name}"] for c in meta.cameras if f"{g}/{c.name}" in d}
-               for g in ("robot", "robot_depth", "robot_behind")}}
+               for g in ("robot", "robot_depth", "robot_behind", "shadow")}}
 
 
 def _load_episode(reader: DatasetReader, i: int):
@@ -350,7 +354,8 @@ def _collect(reader: DatasetReader, root: Path, meta, cfg, max_frames_per_cam: i
         pick = np.arange(int(rng.integers(stride)), ep.num_steps, stride)
         for c in meta.cameras:
             s = samples[c.name]
-            s["frames"].append(ep.frames[c.name][pick])
+            shadow = st["shadow"].get(c.name)
+            s["frames"].append(S.unshadow(ep.frames[c.name][pick], None if shadow is None else shadow[pick]))
             s["opening"].append(ep.gripper_opening[pick])
             s["mask"].append(st["mask"][c.name][pick])
             s["front"].append(st["front"][c.name][pick])

@@ -7,8 +7,8 @@ CACHE/
   stage_masks/episode_NNNNNN.npz   first-pass object masks + pose chain of one episode (resume point)
   gripper.npz                finger models of wrist cameras, plates of static cameras
   background/                background NeRF (safetensors + json), when fill = nerf
-  episodes/episode_NNNNNN.h5 the product: object_free, mask_object, mask_gripper, depth_gripper, exposure_gain per camera,
-                             T_world_obj, grasp_events (JSON attribute)
+  episodes/episode_NNNNNN.h5 the product: object_free, mask_object, mask_gripper, depth_gripper, exposure_gain,
+                             exposure_gain_lit per camera, T_world_obj, grasp_events (JSON attribute)
 ```
 Every file is written under a temporary name and renamed into place, so a crash leaves complete files only;
 a rerun with the same key resumes, a different key (other demos, model or config) rebuilds, and a file that
@@ -30,10 +30,12 @@ from nerfaug.data.atomic import atomic_write, write_json_atomic
 from nerfaug.geometry.pose_chain import GraspEvent
 
 FORMAT = "nerfaug-erase-cache"
-VERSION = 7  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper;
+VERSION = 8  # 2: exposure_gain per camera; 3: finger layer in gripper.npz, fingers restored; 4: depth_gripper;
 # 5: stage masks hold `front` (pixels in front of a never-grasped object), mask_gripper includes them;
 # 6: stage masks hold the original's rendered depth and render error; static cameras' hidden pixels are occluders;
-# 7: stage masks hold the pose fixes (`segment.pose_refine`), the masks are made at the fixed poses
+# 7: stage masks hold the pose fixes (`segment.pose_refine`), the masks are made at the fixed poses;
+# 8: exposure_gain_lit (the gain with the gripper's cast shadow divided out) in the product and the stage masks,
+# the original's cast shadow lifted from the object-free frames (stage masks hold it)
 META = "erase.json"
 _OURS = (META, "stage_masks", "gripper.npz", "background", "episodes")
 
@@ -79,7 +81,8 @@ def events_from_json(d: list[dict]) -> list[GraspEvent]:
 
 
 def write_episode(root: Path, i: int, entry: dict) -> None:
-    """entry: object_free / mask_object / mask_gripper / depth_gripper {cam: array}, exposure_gain {cam: [T]},
+    """entry: object_free / mask_object / mask_gripper / depth_gripper {cam: array}, exposure_gain and
+    exposure_gain_lit {cam: [T]},
     T_world_obj [T, 4, 4] (the pose chain's; augment puts the novel object there, the rests after a release moved by
     their fix), grasp_events, pose_fixes (the segments `segment.pose_refine` moved the original by to make its masks)."""
     def write(tmp: Path) -> None:
@@ -92,8 +95,9 @@ def write_episode(root: Path, i: int, entry: dict) -> None:
                 for cam, x in entry[group].items():
                     chunks = (1,) + x.shape[1:] if len(x) else None
                     f.create_dataset(f"{group}/{cam}", data=x, chunks=chunks, compression="gzip", compression_opts=3)
-            for cam, g in entry["exposure_gain"].items():
-                f.create_dataset(f"exposure_gain/{cam}", data=np.asarray(g, np.float32))
+            for group in ("exposure_gain", "exposure_gain_lit"):
+                for cam, g in entry[group].items():
+                    f.create_dataset(f"{group}/{cam}", data=np.asarray(g, np.float32))
     atomic_write(episode_file(root, i), write)
 
 
@@ -108,7 +112,8 @@ def read_episode(root: Path, i: int, cameras: list[str] | None = None) -> dict:
             out = {"T_world_obj": T_wo, "grasp_events": events_from_json(json.loads(f.attrs["grasp_events"])),
                    "pose_fixes": json.loads(f.attrs["pose_fixes"])}
             cams = cameras if cameras is not None else list(f["object_free"].keys())
-            for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper", "exposure_gain"):
+            for group in ("object_free", "mask_object", "mask_gripper", "depth_gripper", "exposure_gain",
+                          "exposure_gain_lit"):
                 out[group] = {c: f[f"{group}/{c}"][()] for c in cams}
     except (OSError, KeyError, ValueError, json.JSONDecodeError) as e:
         raise EraseCacheError(f"{path} (episode {i}): unreadable or incomplete erase-cache file ({e}); rerun "
@@ -117,7 +122,8 @@ def read_episode(root: Path, i: int, cameras: list[str] | None = None) -> dict:
     for c in out["object_free"]:
         shapes = (out["object_free"][c].shape[:3], out["mask_object"][c].shape, out["mask_gripper"][c].shape,
                   out["depth_gripper"][c].shape)
-        if shapes[0][0] != T or len(set(shapes)) != 1 or out["exposure_gain"][c].shape != (T,):
+        if shapes[0][0] != T or len(set(shapes)) != 1 or {out[g][c].shape for g in ("exposure_gain",
+                                                                                    "exposure_gain_lit")} != {(T,)}:
             raise EraseCacheError(f"{path} (episode {i}), camera {c!r}: array shapes {shapes} disagree with the "
                                   f"{T} poses; rerun `nerfaug erase` to recompute it")
     return out
@@ -161,7 +167,8 @@ class EraseCache:
     def load(self, i: int) -> dict:
         """-> dict(object_free={cam: uint8 [T, H, W, 3]}, mask_object={cam: uint8 [T, H, W]} (soft, 255 = object),
         mask_gripper={cam: uint8 [T, H, W]} (255 = in front of the object), exposure_gain={cam: float32 [T]} (how
-        much brighter the original looked than its model renders it), T_world_obj [T, 4, 4], grasp_events)."""
+        much brighter the original looked than its model renders it), exposure_gain_lit (the same with the
+        gripper's cast shadow divided out), T_world_obj [T, 4, 4], grasp_events)."""
         if i not in self.indices:
             raise EraseCacheError(f"{self.root}: episode {i} is not in the erase cache (it has {len(self)} episodes: "
                                   f"{self.indices[:5]}{'...' if len(self) > 5 else ''})")

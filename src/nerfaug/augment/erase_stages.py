@@ -44,7 +44,9 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
                   sam=None, robot: dict | None = None) -> dict:
     """-> {"T_world_obj", "grasp_events", "mask": {cam: uint8 soft}, "front": {cam: uint8 {0, 1}} (in front of the
     object: `front_of_object`, never-grasped objects only),
-    "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model),
+    "gain": {cam: float32 [T]} (the original's exposure gain; 1 without its model), "gain_lit" (the same with the
+    gripper's shadow divided out; = gain without the gripper's MJCF or its light), "shadow": {cam: uint8 [T, H, W]}
+    (the original's cast shadow on the table; empty without the MJCF's light): `original_light`,
     "depth": {cam: float16 [T, H, W]} (the original's rendered z-depth on its silhouette, metres; 0 off it and
     without its model), "render_err": {cam: uint8 [T, H, W]} (`ModelMasks.render_err`; 255 without the model),
     "robot": {cam: uint8 {0, 255}}, "robot_depth": {cam: float16 metres}, "robot_behind": {cam: uint8 [T, H, W, 3]}
@@ -63,7 +65,8 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
                 for c in meta.cameras]
         T_seen, fixes = refine_trajectory(model, cams, T_wo, events, cfg.refine_options(), device=cfg.device)
     out = {"T_world_obj": T_wo, "grasp_events": events, "pose_fixes": fixes, "mask": {}, "front": {}, "gain": {},
-           "depth": {}, "render_err": {}, "robot": {}, "robot_depth": {}, "robot_behind": {}}
+           "gain_lit": {}, "depth": {}, "render_err": {}, "robot": {}, "robot_depth": {}, "robot_behind": {}}
+    renders = {}
     for cam in meta.cameras:
         frames, intr = ep.frames[cam.name], cam.intrinsics
         T_oc = chain_T_obj_cam(T_seen, poses[cam.name])
@@ -72,9 +75,10 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
             whole, rgb, occ_depth = rendered[cam.name]
             occ = whole.astype(np.uint8) * 255
         if model is not None:
-            m, front, gain, occ, depth, render_err = masks_from_model(
-                model, intr, frames, T_oc, held, radius_m, cfg.mask_options(), occluders=occ, device=cfg.device,
-                occluder_depth=occ_depth)
+            mm = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(), occluders=occ,
+                                  device=cfg.device, occluder_depth=occ_depth)
+            m, front, gain, occ, depth, render_err = mm[:6]
+            renders[cam.name] = mm
         else:
             gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,
@@ -87,7 +91,73 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
             out["robot"][cam.name] = occ
             out["robot_depth"][cam.name] = np.where(occ > 0, occ_depth, 0).astype(np.float16)
             out["robot_behind"][cam.name] = np.where((whole & (occ == 0))[..., None], rgb, 0).astype(np.uint8)
+    out["gain_lit"], out["shadow"] = dict(out["gain"]), {}
+    if renders and robot is not None:
+        whole = {c: rendered[c][0] for c in rendered}
+        lit = original_light(meta, ep, robot, model, renders, out, poses, T_seen, whole)
+        if lit is not None:
+            out["gain_lit"].update(lit[0])
+            out["shadow"] = lit[1]
     return out
+
+
+def original_light(meta, ep, robot: dict, model, renders: dict, stage: dict, poses: dict, T_world_obj,
+                   gripper_whole: dict) -> tuple[dict, dict] | None:
+    """What the MJCF's shadow-casting light did to the original and around it -> ({cam: float32 [T]} the exposure
+    gain with the gripper's shadow on the original divided out, {cam: uint8 [T, H, W]} the share of the light the
+    original's own shadow takes from the table, 255 = all), or None (no such light, or its darkness not measurable).
+
+    `exposure_gain` compares the frame with the model's render: in the lab's wrist view the gripper's shadow on a
+    held carton makes that 0.65, and augment, which shades the novel object with the gripper's shadow itself
+    (`augment.gripper_shadow`), would count the shadow twice; here the render is shaded first, as augment shades
+    the novel object (the demo's opening, the darkness measured on this episode's table), so the gain keeps only
+    what the shadow does not explain. The original's cast shadow (`augment.object_shadow.cast_on_plane`, where the
+    gripper's does not already darken the table) is no part of an object-free frame: `unshadow` lifts it, before
+    the background is learnt and the hole filled, and augment draws the novel object's own."""
+    from nerfaug.augment import gripper_shadow as GS
+    from nerfaug.augment import object_shadow as OS
+    from nerfaug.geometry.camera import rays_cam
+    from nerfaug.segment.object_masks import exposure_gain
+
+    r = next(iter(robot.values()))
+    light = r.shadow_light()
+    if light is None:
+        return None
+    cams = list(renders)
+    T_wo = np.asarray(T_world_obj, np.float64)
+    T_wg, w = np.asarray(ep.T_world_gripper, np.float64), np.asarray(ep.gripper_opening, np.float64)
+    boxes = r.geom_boxes(T_wg, w)
+    share = {}
+    for c in cams:
+        intr = meta.camera(c).intrinsics
+        share[c] = OS.cast_on_plane(model, torch.as_tensor(T_wo), torch.as_tensor(np.linalg.inv(intr.K)),
+                                    torch.as_tensor(poses[c], dtype=torch.float64), intr.height, intr.width,
+                                    meta.support_z, light, boxes).numpy()
+    # The table samples leave out the original, the gripper and the original's own shadow (lit by neither test).
+    exclude = {c: GS.exclusion(stage["mask"][c], stage["robot"].get(c)) | (share[c] > 0.05) for c in cams}
+    k = GS.episode_darkness(r, {c: ep.frames[c] for c in cams}, exclude, {c: poses[c] for c in cams},
+                            {c.name: c.intrinsics.K for c in meta.cameras}, T_wo, T_wg, w, meta.support_z, light)
+    if k is None:
+        return None
+    gains, shadows = {}, {}
+    for c in cams:
+        mm, intr = renders[c], meta.camera(c).intrinsics
+        rays = torch.as_tensor(rays_cam(intr).reshape(-1, 3), dtype=torch.float32)
+        T_wc = torch.as_tensor(poses[c], dtype=torch.float32)
+        s = GS.shade(torch.as_tensor(mm.depth), torch.as_tensor(mm.alpha), T_wc, rays, light, boxes, k).numpy()
+        gains[c] = exposure_gain(ep.frames[c], mm.rgb.astype(np.float32) * s[..., None], mm.alpha)
+        taken = np.where(gripper_whole[c] | (stage["mask"][c] > 0), 0.0, (1.0 - k) * share[c])  # the hole is filled
+        shadows[c] = (taken * 255 + 0.5).astype(np.uint8)
+    return gains, shadows
+
+
+def unshadow(frames: np.ndarray, shadow: np.ndarray | None) -> np.ndarray:
+    """frames uint8 [T, H, W, 3] with the original's cast shadow lifted (shadow: `original_light`'s share taken,
+    uint8; None: as they are): each pixel divided by the light left to it."""
+    if shadow is None or not shadow.any():
+        return frames
+    left = 1.0 - shadow.astype(np.float32) / 255.0
+    return (frames.astype(np.float32) / left[..., None] + 0.5).clip(0, 255).astype(np.uint8)
 
 
 def _prompt_masks(frames, intr, T_oc, cfg, prompt, sam, where: str) -> np.ndarray:
@@ -202,9 +272,9 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
              "pose_fixes": stage.get("pose_fixes", []), "object_free": {}, "mask_object": {}, "mask_gripper": {},
-             "depth_gripper": {}, "exposure_gain": stage["gain"]}
+             "depth_gripper": {}, "exposure_gain": stage["gain"], "exposure_gain_lit": stage["gain_lit"]}
     for cam in meta.cameras:
-        frames = ep.frames[cam.name]
+        frames = unshadow(ep.frames[cam.name], stage.get("shadow", {}).get(cam.name))
         robot = stage.get("robot", {}).get(cam.name)
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0

@@ -6,14 +6,16 @@ over the pads' faces through its NeRF's density). `novel_opening` gives each fra
 the grasps; inside them the demo's shifted by how much narrower (or wider) the novel object is than the original
 there, when the original's model is known (the pads' give and the model's error cancel), else the novel width
 itself; reached at the fingers' own speed (the fastest the demo's opening ever changes).
-`refit` swaps the demo's fingers for the rendered ones (`segment.gripper_render`): the pixels they leave get the
-background, the pixels they come to get the rendered fingers, which also become the occluder (with depth).
+`refit` swaps the demo's fingers for the rendered ones (`segment.gripper_render`) where the two differ (`moved`):
+the pixels they leave get the background, the pixels they come to get the rendered fingers, which also become the
+occluder (with depth).
 """
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import torch
 
@@ -84,15 +86,26 @@ def novel_opening(opening: np.ndarray, events, T_world_gripper: np.ndarray, T_wo
     return out
 
 
-def refit(bg: np.ndarray, occ: np.ndarray, occ_depth: np.ndarray, old_mask: np.ndarray, new_mask: np.ndarray,
-          new_rgb: np.ndarray, new_depth: np.ndarray, fill: np.ndarray):
+def moved(old_mask: np.ndarray, new_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The demo's fingers old_mask and the redrawn ones new_mask, bool [T, H, W] -> (left, redraw): the pixels the
+    fingers leave (the old fingers and their antialiased rims, not under the new ones) and those drawn anew (the new
+    fingers). Both only where the two pictures differ, grown a pixel for the rims: where an edge stays put (a
+    finger's far side while it slides along the closing axis, the palm) the demo's own pixels are kept, so no rim of
+    background colour is drawn round the unmoved outline."""
+    k = np.ones((3, 3), np.uint8)
+    grow = lambda m: np.stack([cv2.dilate(x.astype(np.uint8), k) > 0 for x in m])  # noqa: E731
+    changed = grow(old_mask ^ new_mask)
+    return grow(old_mask) & ~new_mask & changed, new_mask & changed
+
+
+def refit(bg: np.ndarray, occ: np.ndarray, occ_depth: np.ndarray, left: np.ndarray, redraw: np.ndarray,
+          new_mask: np.ndarray, new_rgb: np.ndarray, new_depth: np.ndarray, fill: np.ndarray):
     """One camera's frames: bg uint8 [T, H, W, 3] (object-free), occ uint8 [T, H, W] (in front of the object),
-    occ_depth [T, H, W] metres (0 = always in front); the demo's fingers old_mask bool, the novel opening's
-    fingers new_mask / new_rgb / new_depth; fill uint8 [T, H, W, 3], the background where the fingers leave.
-    -> (bg, occ, occ_depth) with the fingers moved."""
-    left = old_mask & ~new_mask
+    occ_depth [T, H, W] metres (0 = always in front); `left` / `redraw` bool (`moved`), the novel opening's fingers
+    new_mask / new_rgb / new_depth; fill uint8 [T, H, W, 3], the background where the fingers leave.
+    -> (bg, occ, occ_depth) with the fingers moved; the new fingers are the occluder (with depth) wherever they are."""
     bg = np.where(left[..., None], fill, bg)
-    bg = np.where(new_mask[..., None], new_rgb, bg)
-    occ = np.where(new_mask, 255, np.where(old_mask, 0, occ)).astype(np.uint8)
-    occ_depth = np.where(new_mask, new_depth, np.where(old_mask, 0.0, occ_depth)).astype(np.float32)
+    bg = np.where(redraw[..., None], new_rgb, bg)
+    occ = np.where(new_mask, 255, np.where(left, 0, occ)).astype(np.uint8)
+    occ_depth = np.where(new_mask, new_depth, np.where(left, 0.0, occ_depth)).astype(np.float32)
     return bg, occ, occ_depth

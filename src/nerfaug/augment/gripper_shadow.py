@@ -16,6 +16,7 @@ World +z is up (the support plane's normal), as everywhere in nerfaug.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -155,3 +156,34 @@ def darkness(shaded: torch.Tensor, lit: torch.Tensor) -> float | None:
     if shaded.numel() < MIN_TABLE_PX or lit.numel() < MIN_TABLE_PX:
         return None
     return float(np.clip(float((shaded.median() + 1.0) / (lit.median() + 1.0)), *DARKNESS_RANGE))
+
+
+def exclusion(object_mask: np.ndarray, gripper_mask: np.ndarray | None) -> np.ndarray:
+    """Pixels no table sample may come from: the object's (> 0) grown 3 px (its soft rim, its contact shadow) and
+    the gripper's (> 0), bool [T, H, W]."""
+    out = np.stack([cv2.dilate((m > 0).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0 for m in object_mask])
+    return out if gripper_mask is None else out | (gripper_mask > 0)
+
+
+def episode_darkness(renderer, frames: dict, exclude: dict, T_world_cam: dict, K: dict, T_world_obj: np.ndarray,
+                     T_world_gripper: np.ndarray, opening: np.ndarray, support_z: float, light) -> float | None:
+    """The gripper shadow's darkness in one episode, pooled over its cameras (`darkness`), or None.
+
+    Every 4th frame while the object still rests where it started (the table about it is then table, not a chest
+    or a shelf it is carried over); the light is a constant, cheap to pool. frames {cam: uint8 [T, H, W, 3]}
+    (object-free, or the demo's own: the object's pixels are excluded); exclude {cam: bool [T, H, W]} (the object
+    grown 3 px, the gripper: `exclusion`); T_world_cam {cam: [T, 4, 4]}; K {cam: 3 x 3}; the gripper posed with the
+    demo's own opening (the shadow the frames show); renderer a `segment.gripper_render.GripperRenderer` (its
+    boxes)."""
+    at_rest = np.linalg.norm(T_world_obj[:, :3, 3] - T_world_obj[:1, :3, 3], axis=1) < 0.005
+    ts = np.flatnonzero(at_rest)[::4]
+    if not len(ts):
+        return None
+    boxes = renderer.geom_boxes(np.asarray(T_world_gripper, np.float64)[ts], np.asarray(opening, np.float64)[ts])
+    shaded, lit = [], []
+    for cam in frames:
+        sh, li = table_samples(frames[cam][ts], exclude[cam][ts], T_world_cam[cam][ts], np.linalg.inv(K[cam]),
+                               T_world_obj[ts, :2, 3], support_z, light, boxes)
+        shaded.append(sh)
+        lit.append(li)
+    return darkness(torch.cat(shaded), torch.cat(lit))

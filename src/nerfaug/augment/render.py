@@ -135,7 +135,9 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         bg = cache_entry["object_free"][cam.name]
         occ = cache_entry.get("mask_gripper", {}).get(cam.name)
         occ_depth = cache_entry.get("depth_gripper", {}).get(cam.name)
-        gain = cache_entry.get("exposure_gain", {}).get(cam.name) if opts.match_exposure else None
+        # The gripper's shadow is drawn on the novel object: the original's gain without it (else counted twice).
+        key = "exposure_gain_lit" if cast is not None and opts.gripper_shadow else "exposure_gain"
+        gain = cache_entry.get(key, {}).get(cam.name) if opts.match_exposure else None
         if refit is not None and cam.name in refit.renderers and occ is not None:
             bg, occ, occ_depth = _refit_fingers(refit, cam, episode, w_new, poses[cam.name], bg, occ, occ_depth, opts)
         frames[cam.name], masks[cam.name] = _render_camera(
@@ -214,25 +216,11 @@ def _cast_shadow(refit: FingerRefit, meta, episode, T_wo, w_new, cache_entry, po
     if light is None:
         return None
     T_wg = np.asarray(episode.T_world_gripper, np.float64)
-    # The darkness from every 4th frame while the object still rests where it started (the table about it is then
-    # table, not a chest or a shelf it is carried over); a constant of the light, cheap to pool.
-    at_rest = np.linalg.norm(T_wo[:, :3, 3] - T_wo[:1, :3, 3], axis=1) < 0.005
-    ts = np.flatnonzero(at_rest)[::4]
-    if not len(ts):
-        return None
-    boxes = r.geom_boxes(T_wg[ts], np.asarray(episode.gripper_opening, np.float64)[ts])  # the demo's real gripper
-    shaded, lit = [], []
-    for cam in meta.cameras:
-        mask = cache_entry["mask_object"][cam.name][ts] > 0
-        grip = cache_entry.get("mask_gripper", {}).get(cam.name)
-        exclude = np.stack([cv2.dilate(m.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0 for m in mask])
-        if grip is not None:
-            exclude |= grip[ts] > 0
-        sh, li = GS.table_samples(cache_entry["object_free"][cam.name][ts], exclude, poses[cam.name][ts],
-                                  np.linalg.inv(cam.intrinsics.K), T_wo[ts, :2, 3], meta.support_z, light, boxes)
-        shaded.append(sh)
-        lit.append(li)
-    k = GS.darkness(torch.cat(shaded), torch.cat(lit))
+    cams = [c.name for c in meta.cameras]
+    exclude = {c: GS.exclusion(cache_entry["mask_object"][c], cache_entry.get("mask_gripper", {}).get(c)) for c in cams}
+    k = GS.episode_darkness(r, {c: cache_entry["object_free"][c] for c in cams}, exclude,
+                            {c: poses[c] for c in cams}, {c.name: c.intrinsics.K for c in meta.cameras}, T_wo, T_wg,
+                            episode.gripper_opening, meta.support_z, light)
     return None if k is None else CastShadow(light, r.geom_boxes(T_wg, w_new), k)
 
 
@@ -246,18 +234,18 @@ def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_d
         return bg, occ, occ_depth
     r = refit.renderers[cam.name]
     old, _, _ = r.render(episode.T_world_gripper[ts], w[ts], colour=False, depth=False)
-    old = np.stack([cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0 for m in old])  # + antialiased rims
     new, rgb, depth = r.render(episode.T_world_gripper[ts], w_new[ts])
-    left = old & ~new
+    left, redraw = Fg.moved(old, new)
     if refit.background is not None:
         from nerfaug.augment.erase_stages import render_background
         from nerfaug.inpaint.train import unit_rays_cam
 
         fill = render_background(refit.background, cam.intrinsics, T_wc[ts], left, unit_rays_cam(cam.intrinsics), opts.device)
     else:
-        fill = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(bg[ts], left | old)])
+        hole = left | old | new  # inpainted from the background only
+        fill = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(bg[ts], hole)])
     bg, occ = bg.copy(), occ.copy()
     occ_depth = np.zeros(occ.shape, np.float32) if occ_depth is None else occ_depth.astype(np.float32)
     exact = np.where(new, np.maximum(depth - opts.finger_depth_bias_m, 1e-4), 0.0)  # the bias is for estimated planes
-    bg[ts], occ[ts], occ_depth[ts] = Fg.refit(bg[ts], occ[ts], occ_depth[ts], old, new, rgb, exact, fill)
+    bg[ts], occ[ts], occ_depth[ts] = Fg.refit(bg[ts], occ[ts], occ_depth[ts], left, redraw, new, rgb, exact, fill)
     return bg, occ, occ_depth

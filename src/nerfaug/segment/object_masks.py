@@ -177,6 +177,8 @@ class ModelMasks(NamedTuple):
     occluders: np.ndarray | None  # kept in front, uint8 {0, 255} (`in_front` with occluder_depth; None without)
     depth: np.ndarray  # the render's z-depth float32 [T, H, W] in metres on its silhouette (alpha >= 0.5), 0 off it
     render_err: np.ndarray  # uint8 [T, H, W]: on the silhouette the frame's largest channel difference from the render
+    rgb: np.ndarray  # the render itself, uint8 [T, H, W, 3], and its alpha float32 [T, H, W] (`exposure_gain` again
+    alpha: np.ndarray  # with the gripper's shadow on the render: `augment.erase_stages.lit_gains`)
 
 
 def masks_from_model(
@@ -221,4 +223,4 @@ def masks_from_model(
             out[t][occ > 0] = 0
     depth = np.where((alpha >= 0.5) & np.isfinite(depth), depth, 0.0).astype(np.float32)
     render_err = np.where(alpha >= 0.5, diff, 255).astype(np.uint8)
-    return ModelMasks(out, front, exposure_gain(frames, rgb, alpha), given, depth, render_err)
+    return ModelMasks(out, front, exposure_gain(frames, rgb, alpha), given, depth, render_err, rgb, alpha)
