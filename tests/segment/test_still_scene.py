@@ -1,5 +1,5 @@
 """The still scene of a static camera where it hides the object (a chest's wall before a bottle): `shows_plate` by
-hand, and erase keeping those pixels out of the mask and in front, at the original's depth."""
+hand, and erase keeping those pixels out of the mask and always in front, grown over the same wall."""
 
 import dataclasses
 
@@ -22,7 +22,8 @@ def test_shows_plate_by_hand():
 
 def test_erase_episode_keeps_the_still_scene_in_front(tmp_path):
     """Where the frame shows the static camera's plate, not the render's colour, the mask drops the pixel; inside the
-    silhouette it is an occluder at the original's depth."""
+    silhouette it is an occluder always in front, grown by --scene-grow-px over the wall's colour (a wider novel
+    object is hidden by the same wall), not onto the table above it."""
     from nerfaug.augment.erase_config import EraseConfig
     from nerfaug.augment.erase_stages import erase_episode
     from nerfaug.data.schema import CameraSpec, DatasetMeta, Episode
@@ -55,7 +56,12 @@ def test_erase_episode_keeps_the_still_scene_in_front(tmp_path):
     inner_hidden = np.zeros_like(obj)
     inner_hidden[:, 10:13, 7:9] = True  # the hidden part, a pixel inside the silhouette's rim
     assert g[inner_hidden].all() and not g[:, 4:8, 10].any()
-    np.testing.assert_allclose(e["depth_gripper"]["s"][inner_hidden].astype(np.float32), 1.299, atol=2e-3)
+    assert (e["depth_gripper"]["s"][g] == 0).all()
+    assert g[:, 12, 3].all() and g[:, 12, 12].all()  # 4 px beside the hidden part, on the wall
+    assert not g[:, 12, 2].any() and not g[:, 12, 13].any() and not g[:, :10].any()  # 5 px; the table above
+    flat = erase_episode(meta, ep, stage, {"s": (plate, np.ones((H, W), bool))}, None,
+                         dataclasses.replace(cfg, scene_grow_px=0))["mask_gripper"]["s"] == 255
+    assert g[inner_hidden].all() and not flat[:, 12, 5].any() and g[:, 12, 5].all()
     off = dataclasses.replace(cfg, scene_occlusion=False)
     assert (erase_episode(meta, ep, stage, {"s": (plate, np.ones((H, W), bool))}, None, off)["mask_object"]["s"][
         obj & ~visible] > 127).all()
@@ -70,3 +76,6 @@ def test_plate_threshold_out_of_range_is_refused(tmp_path):
         with pytest.raises(ValueError, match="--plate-threshold"):
             EraseConfig(dataset=tmp_path / "d", out=tmp_path / "o", roi_min=(0, 0, 0), roi_max=(1, 1, 1),
                         plate_threshold=bad)
+    for kw in ({"scene_grow_px": -1}, {"scene_grow_tol": 0.0}):
+        with pytest.raises(ValueError, match="--scene-grow"):
+            EraseConfig(dataset=tmp_path / "d", out=tmp_path / "o", roi_min=(0, 0, 0), roi_max=(1, 1, 1), **kw)

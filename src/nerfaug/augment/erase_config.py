@@ -130,8 +130,15 @@ class EraseConfig:
     """Static cameras: pixels of the original's mask that show the background plate (the still scene, as seen when
     nothing covers it) are not the object (GrabCut spill), and those inside its rendered silhouette are the still
     scene hiding it (a bottle's lower half behind a chest's wall, a can's base behind a pot's rim): occluders, kept
-    in every frame and stored with the original's depth, so augment draws the novel object behind them too
-    (`erase_stages._hidden_by_scene`)."""
+    in every frame and always in front, so augment draws the novel object behind them too
+    (`erase_stages._hidden_by_scene`; grown by --scene-grow-px)."""
+    scene_grow_px: int = 4
+    """Static cameras, with --scene-occlusion: the still scene that hides the original reaches past its silhouette
+    (a wider novel object is hidden by the same wall): its pixels grow by up to this many pixels into those that
+    show the background plate in the hidden pixels' colour (`erase_stages._grow_scene`); 0: not grown."""
+    scene_grow_tol: float = 0.12
+    """Largest per-channel difference (of 1.0) between a pixel's plate colour and the hidden pixels' median plate
+    colour for --scene-grow-px to take it."""
     plate_threshold: float = 0.025
     """Largest per-channel difference (of 1.0) between the frame and a static camera's background plate for a pixel
     of the original's mask that shows the plate (`segment.object_masks.shows_plate`)."""
@@ -170,6 +177,9 @@ class EraseConfig:
                 or self.bg_frame_stride < 1):
             raise ValueError("erase: --fill-grow-px >= 0, --bg-frame-stride >= 1, --threads >= 0, --front-min-px >= 0, "
                              "--workers >= 0, --grabcut-min-px >= 0 are required")
+        if self.scene_grow_px < 0 or not 0 < self.scene_grow_tol <= 1:
+            raise ValueError(f"erase: --scene-grow-px must be >= 0 and --scene-grow-tol in (0, 1], got "
+                             f"{self.scene_grow_px}, {self.scene_grow_tol}")
         if not 0 < self.plate_threshold <= 1:
             raise ValueError(f"erase: --plate-threshold must be in (0, 1], got {self.plate_threshold}")
         if not 0 <= self.refine_pose_m <= 0.05:  # also refuses nan

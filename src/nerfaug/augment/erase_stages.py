@@ -146,7 +146,10 @@ def original_light(meta, ep, robot: dict, model, renders: dict, stage: dict, pos
         T_wc = torch.as_tensor(poses[c], dtype=torch.float32)
         s = GS.shade(torch.as_tensor(mm.depth), torch.as_tensor(mm.alpha), T_wc, rays, light, boxes, k).numpy()
         gains[c] = exposure_gain(ep.frames[c], mm.rgb.astype(np.float32) * s[..., None], mm.alpha)
-        taken = np.where(gripper_whole[c] | (stage["mask"][c] > 0), 0.0, (1.0 - k) * share[c])  # the hole is filled
+        # Not where the gripper or the original itself (its render, whatever is in front of it) stands: the table
+        # behind the original is in its shadow but unseen (serve_on_plate's held pear over the plate is no table).
+        behind = gripper_whole[c] | (stage["mask"][c] > 0) | (mm.alpha > 0.02)
+        taken = np.where(behind, 0.0, (1.0 - k) * share[c])
         shadows[c] = (taken * 255 + 0.5).astype(np.uint8)
     return gains, shadows
 
@@ -266,9 +269,10 @@ def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region
 def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
     """-> the cache entry of one episode: object_free, mask_object, mask_gripper (everything in front of the object:
     fingers or robot, the stage's `front` pixels, and in static cameras the still scene where it hides the object:
-    `_hidden_by_scene`), depth_gripper (z-depth in metres of the visible fingers, of the whole gripper when rendered
-    from its MJCF, of the object where the scene hides it; 0 where not known: always in front), exposure_gain per
-    camera, pose chain and its fixes."""
+    `_hidden_by_scene`, `_grow_scene`), depth_gripper (z-depth in metres of the visible fingers, of the whole
+    gripper when rendered from its MJCF; 0 where not known and where the still scene hides the object: always in
+    front), exposure_gain and exposure_gain_lit (`original_light`) per camera, pose chain and its fixes. The frames
+    are the demo's with the original's cast shadow lifted (`unshadow`)."""
     poses = trajectory.camera_poses(meta, ep.T_world_gripper)
     entry = {"T_world_obj": stage["T_world_obj"], "grasp_events": stage["grasp_events"],
              "pose_fixes": stage.get("pose_fixes", []), "object_free": {}, "mask_object": {}, "mask_gripper": {},
@@ -279,8 +283,10 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
         occ = occluder_masks(cam, occluders[cam.name], frames, ep.gripper_opening, stage["mask"][cam.name], cfg, robot)
         front = stage["front"][cam.name] > 0
         occ = np.where(front, 255, occ).astype(np.uint8)
-        not_obj, by_scene, hidden_z = _hidden_by_scene(cam, frames, stage, occluders, cfg)
+        not_obj, by_scene = _hidden_by_scene(cam, frames, stage, occluders, cfg)
         by_scene &= (stage["mask"][cam.name] > 0) & (occ == 0)
+        if by_scene.any() and cfg.scene_grow_px > 0:
+            by_scene = _grow_scene(by_scene, frames, occluders[cam.name], occ > 0, cfg)
         occ[by_scene] = 255
         mask = np.where((occ > 0) | not_obj, 0, stage["mask"][cam.name]).astype(np.uint8)
         k = _disk(cfg.fill_grow_px) if cfg.fill_grow_px > 0 else np.ones((1, 1), np.uint8)
@@ -311,8 +317,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
             fingers, colour, depth = finger_layers(occluders[cam.name], ep.gripper_opening, cam.intrinsics,
                                                    cam.T_gripper_cam, cfg.finger_plane_offset_m)
             fill = np.where(fingers[..., None], colour, fill)
-        if by_scene.any():
-            depth = np.where(by_scene, hidden_z, depth)
+        if by_scene.any():  # always in front (depth 0)
+            depth = np.where(by_scene, 0.0, depth)
         free = frames.astype(np.float32) * (1 - w[..., None]) + fill.astype(np.float32) * w[..., None]
         entry["object_free"][cam.name] = (free + 0.5).clip(0, 255).astype(np.uint8)
         entry["mask_object"][cam.name] = mask
@@ -322,20 +328,41 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
 
 
 def _hidden_by_scene(cam, frames, stage: dict, occluders: dict, cfg):
-    """Static cameras with --scene-occlusion -> (not object, hidden by the still scene, the hidden pixels' occluder
-    depth), bool, bool, float32 [T, H, W]. Not object: the frame shows the background plate (`shows_plate`: GrabCut
-    spill, a shadow edge, what hides the object). Hidden: those of them inside the original's silhouette (eroded
-    a pixel: its rim is pose error as often as occlusion), stored at the original's own depth less a millimetre
-    (something stands in front of it there: a chest's wall, a pot's rim)."""
+    """Static cameras with --scene-occlusion -> (not object, hidden by the still scene), bool [T, H, W] each. Not
+    object: the frame shows the background plate (`shows_plate`: GrabCut spill, a shadow edge, what hides the
+    object). Hidden: those of them inside the original's silhouette (eroded a pixel: its rim is pose error as often
+    as occlusion): the still scene stands in front of the object there (a chest's wall, a pot's rim) and hides a
+    novel object put in its place too, so they are stored as always in front. The original's depth is only a bound
+    on the wall's (it is nearer), and a wider can's front came out before it, drawn over the chest's wall."""
     shape = frames.shape[:3]
     if not (cfg.scene_occlusion and cam.mount == "static" and "depth" in stage):
-        return np.zeros(shape, bool), np.zeros(shape, bool), np.zeros(shape, np.float32)
+        return np.zeros(shape, bool), np.zeros(shape, bool)
     obj_z = stage["depth"][cam.name].astype(np.float32)
     plate, valid = occluders[cam.name]
     seen = shows_plate(frames, stage["render_err"][cam.name], plate, valid, cfg.plate_threshold)
     k3 = np.ones((3, 3), np.uint8)
     hid = seen & np.stack([cv2.erode((z > 0).astype(np.uint8), k3) > 0 for z in obj_z]).reshape(shape)
-    return seen, hid, np.where(hid, np.maximum(obj_z - 1e-3, 1e-4), 0.0).astype(np.float32)
+    return seen, hid
+
+
+def _grow_scene(hidden: np.ndarray, frames: np.ndarray, occluder, taken: np.ndarray, cfg) -> np.ndarray:
+    """The still scene's hidden pixels bool [T, H, W] grown, a pixel per step for up to cfg.scene_grow_px steps,
+    into pixels the same wall covers: the frame shows the plate there (within plate_threshold), the plate is valid
+    and of the hidden pixels' median plate colour (within scene_grow_tol), and nothing else (taken) is there. On
+    place_in_chest the wall in front of a can wider than the bottle it replaces: static IoU 0.835 -> 0.910."""
+    plate, valid = occluder
+    p16 = plate.astype(np.int16)
+    shows = (np.abs(frames.astype(np.int16) - p16[None]).max(-1) <= cfg.plate_threshold * 255) & valid[None] & ~taken
+    out = hidden.copy()
+    k3 = np.ones((3, 3), np.uint8)
+    for t in np.flatnonzero(hidden.any((1, 2))):
+        ref = np.median(p16[hidden[t]], axis=0)
+        like = shows[t] & (np.abs(p16 - ref).max(-1) <= cfg.scene_grow_tol * 255)
+        cur = hidden[t]
+        for _ in range(cfg.scene_grow_px):
+            cur = cur | ((cv2.dilate(cur.astype(np.uint8), k3) > 0) & like)
+        out[t] = cur
+    return out
 
 
 def occluders_to_arrays(occluders: dict) -> dict[str, np.ndarray]:
