@@ -349,7 +349,7 @@ def _grow_scene(hidden: np.ndarray, frames: np.ndarray, occluder, taken: np.ndar
     """The still scene's hidden pixels bool [T, H, W] grown, a pixel per step for up to cfg.scene_grow_px steps,
     into pixels the same wall covers: the frame shows the plate there (within plate_threshold), the plate is valid
     and of the hidden pixels' median plate colour (within scene_grow_tol), and nothing else (taken) is there. On
-    place_in_chest the wall in front of a can wider than the bottle it replaces: static IoU 0.835 -> 0.910."""
+    place_in_chest the wall in front of a can wider than the bottle it replaces: static IoU 0.835 -> 0.912."""
     plate, valid = occluder
     p16 = plate.astype(np.int16)
     shows = (np.abs(frames.astype(np.int16) - p16[None]).max(-1) <= cfg.plate_threshold * 255) & valid[None] & ~taken
