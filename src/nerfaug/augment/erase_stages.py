@@ -75,10 +75,9 @@ def episode_masks(meta, ep, i: int, cfg, model=None, radius_m: float = 0.05, pro
             whole, rgb, occ_depth = rendered[cam.name]
             occ = whole.astype(np.uint8) * 255
         if model is not None:
-            mm = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(), occluders=occ,
-                                  device=cfg.device, occluder_depth=occ_depth)
-            m, front, gain, occ, depth, render_err = mm[:6]
-            renders[cam.name] = mm
+            mm = renders[cam.name] = masks_from_model(model, intr, frames, T_oc, held, radius_m, cfg.mask_options(),
+                                                      occluders=occ, device=cfg.device, occluder_depth=occ_depth)
+            m, front, gain, occ, depth, render_err = mm.mask, mm.front, mm.gain, mm.occluders, mm.depth, mm.render_err
         else:
             gain = np.ones(len(frames), np.float32)
             m = _prompt_masks(frames, intr, T_oc, cfg, (prompts or {}).get(i, {}).get(cam.name), sam,

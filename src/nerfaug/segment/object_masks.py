@@ -178,7 +178,7 @@ class ModelMasks(NamedTuple):
     depth: np.ndarray  # the render's z-depth float32 [T, H, W] in metres on its silhouette (alpha >= 0.5), 0 off it
     render_err: np.ndarray  # uint8 [T, H, W]: on the silhouette the frame's largest channel difference from the render
     rgb: np.ndarray  # the render itself, uint8 [T, H, W, 3], and its alpha float32 [T, H, W] (`exposure_gain` again
-    alpha: np.ndarray  # with the gripper's shadow on the render: `augment.erase_stages.lit_gains`)
+    alpha: np.ndarray  # with the gripper's shadow on the render: `augment.erase_stages.original_light`)
 
 
 def masks_from_model(
