@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -24,6 +25,8 @@ def test_config_errors_say_what_to_fix():
         pb.PolicyBenchConfig(rows=("default", "default"))
     with pytest.raises(ValueError, match="--trials is 0, need >= 1"):
         pb.PolicyBenchConfig(trials=0)
+    with pytest.raises(ValueError, match="--policy-seeds is 0, need >= 1"):
+        pb.PolicyBenchConfig(policy_seeds=0)
     with pytest.raises(ValueError, match="--color-jitter"):
         pb.PolicyBenchConfig(color_jitter=0.0)
     with pytest.raises(ValueError, match="unknown object 'unobtainium'"):
@@ -194,7 +197,7 @@ def test_real_tiny_run_report_and_resume(tmp_path):
     (t,) = res["tasks"]
     assert "error" not in t and not t["errors"], t
     assert (t["cameras"], t["policy_steps"]) == (["wrist", "static"], 7)
-    for p in t["policies"].values():
+    for (p,) in t["policies"].values():
         ck = json.loads((Path(p) / "config.json").read_text())
         assert ck["step"] == 7 and ck["spec"]["cameras"] == ["wrist", "static"]
     header, rows = t["table1"]
@@ -216,6 +219,15 @@ def test_real_tiny_run_report_and_resume(tmp_path):
     assert all(v["cached"] for v in again["timings"].values())
     with pytest.raises(ValueError, match="other settings"):
         pb.run(pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high",), rows=("default",), episodes=2))
+    # A second training seed joins the cells: seed 0's policy and evaluations are reused, seed 1's are new.
+    two = pb.run(dataclasses.replace(cfg, rows=("default",), policy_seeds=2))["tasks"][0]
+    first, second = (Path(p) for p in two["policies"]["default"])
+    assert first.name == "default" and second.name == "default_seed1"
+    assert json.loads((second / "config.json").read_text())["provenance"]["train"]["seed"] == 1
+    cell, old = two["evals"]["default"]["orange_juice"], t["evals"]["default"]["orange_juice"]
+    assert cell["trials"] == 2 and cell["training_seeds"] == [0, 1] and cell["per_training_seed"][0] == old["successes"]
+    assert cell["successes"] == sum(cell["per_training_seed"])
+    assert two["table1"][1][0][1].endswith(f"({', '.join(map(str, cell['per_training_seed']))})")
 
 
 def test_augment_bench_tables_join_the_report_or_say_why_not(tmp_path):

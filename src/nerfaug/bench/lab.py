@@ -147,13 +147,13 @@ def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasp
 
 
 def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, image_size: int, device: str = "cpu",
-                 color_jitter: float = 0.0, threads: int = 0) -> Path:
+                 color_jitter: float = 0.0, threads: int = 0, seed: int = 0) -> Path:
     from nerfaug.policy.config import PolicyConfig
     from nerfaug.policy.train import TrainConfig, train
 
     if not policy_done(out):  # a checkpoint saved mid-training (save_every) is resumed, not taken as done
         train(TrainConfig(datasets=tuple(datasets), output=out, steps=steps, time_budget_s=budget_s, device=device,
-                          threads=threads, log_every=0, resume=(out / "config.json").is_file(),
+                          threads=threads, seed=seed, log_every=0, resume=(out / "config.json").is_file(),
                           policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)))
     return out
 

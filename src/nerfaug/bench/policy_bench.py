@@ -12,6 +12,9 @@ default and colour are one policy per task; nerfaug, paste2d and oracle one per 
 own novel object and on the original (the original column pools their trials). Every policy of a task runs the same
 evaluation seeds (1_000_000 + i: disjoint from the recording seeds, which stay below 1_000_000), so rows are paired.
 Cells: successes / trials = rate [95% Wilson interval]. The issue asks for >= 20 trials per cell (the default).
+With --policy-seeds K every row trains K policies (training seeds 0..K-1) and each cell pools their K x trials: on
+one task the training seed alone moved a Default policy from 4/20 to 17/20 (docs/benchmarks/policy_cook_bench.md),
+a spread one policy's Wilson interval does not cover.
 
 Every stage (demos, captures, NeRFs, erase, augment, paste, oracle demos, policies, evaluations) is cached under
 --out and a rerun resumes; OUT/settings.json refuses a rerun whose settings would mix products made differently.
@@ -76,6 +79,9 @@ class PolicyBenchConfig:
     task_policy_steps: tuple[str, ...] = ("cook_with_pot:6000",)
     """TASK:STEPS overrides of --policy-steps (--policy-budget-s scales with them). cook_with_pot's demos have
     ~2.7x lift_up_high's frames: its Default policy succeeded 0/20 at 1500 steps, 10/20 at 3000."""
+    policy_seeds: int = 1
+    """Policies per row, trained with seeds 0..K-1; each cell pools their trials (K x --trials). Raising it
+    later reuses the policies and evaluations already made (K times the policy time)."""
     policy_budget_s: float = 90.0
     """Wall-clock cap per policy's training (0 = none)."""
     image_size: int = 64
@@ -132,6 +138,7 @@ class PolicyBenchConfig:
         checks = [("episodes", self.episodes >= 1, ">= 1"), ("trials", self.trials >= 1, ">= 1 (the issue asks >= 20)"),
                   ("views", self.views >= 8, ">= 8"), ("nerf_seconds", self.nerf_seconds >= 0, ">= 0"),
                   ("nerf_steps", self.nerf_steps >= 1, ">= 1"), ("policy_steps", self.policy_steps >= 1, ">= 1"),
+                  ("policy_seeds", self.policy_seeds >= 1, ">= 1"),
                   ("policy_budget_s", self.policy_budget_s >= 0, ">= 0 (0 = none)"),
                   ("color_jitter", 0 < self.color_jitter <= 1, "in (0, 1]"), ("threads", self.threads >= 0, ">= 0"),
                   ("eval_workers", self.eval_workers >= 0, ">= 0 (0 = one per core)"),
@@ -218,8 +225,9 @@ def _drop_stale(d: Path, product: str, method: str, novel: str, model: Path) -> 
     """A dataset under d/product/novel made from another erase cache or model goes, with the `method` policy
     trained on it and that policy's evaluations: they would be resumed as done."""
     if lab.drop_if_stale(d / product / novel, d / "erase", model):
-        shutil.rmtree(d / "policies" / f"{method}_{novel}", ignore_errors=True)
-        for js in (d / "evals").glob(f"{method}_{novel}__*.json"):
+        for p in [d / "policies" / f"{method}_{novel}", *(d / "policies").glob(f"{method}_{novel}_seed*")]:
+            shutil.rmtree(p, ignore_errors=True)
+        for js in [*(d / "evals").glob(f"{method}_{novel}__*.json"), *(d / "evals").glob(f"{method}_{novel}_seed*__*.json")]:
             js.unlink()
 
 
@@ -261,8 +269,13 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
     return out
 
 
+def _seeded(key: str, seed: int) -> str:
+    """File stem of a policy: seed 0 keeps the plain name (runs from before --policy-seeds resume as they are)."""
+    return key.replace("/", "_") + (f"_seed{seed}" if seed else "")
+
+
 def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) -> dict:
-    """{policy key: path} for every row; key = method, or method/novel for the per-novel rows."""
+    """{policy key: [path per training seed]} for every row; key = method, or method/novel for the per-novel rows."""
     shared = [m for m in ("default", "colour") if m in cfg.rows]
     jobs = {m: ([d / "demos"], cfg.color_jitter if m == "colour" else 0.0) for m in shared}
     for novel, per in data.items():
@@ -270,18 +283,26 @@ def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) ->
             if ds is not None:
                 jobs[f"{m}/{novel}"] = (([d / "demos"] if cfg.mix else []) + [Path(ds)], 0.0)
     out, (steps, budget_s) = {}, cfg.steps_for(task_name)
-    for key, (datasets, jitter) in jobs.items():
-        p = d / "policies" / key.replace("/", "_")
-        with clock.stage(f"{task_name}: train {key}", lab.policy_done(p)):
-            out[key] = _try(errors, key, lambda: lab.train_policy(datasets, p, steps, budget_s, cfg.image_size,
-                                                                  cfg.device, jitter, cfg.threads))
-    return {k: v for k, v in out.items() if v is not None}
+    for seed in range(cfg.policy_seeds):  # seed by seed: a run cut short leaves every row as many seeds
+        for key, (datasets, jitter) in jobs.items():
+            p, name = d / "policies" / _seeded(key, seed), key + (f" seed{seed}" if seed else "")
+            with clock.stage(f"{task_name}: train {name}", lab.policy_done(p)):
+                path = _try(errors, name, lambda: lab.train_policy(datasets, p, steps, budget_s, cfg.image_size,
+                                                                   cfg.device, jitter, cfg.threads, seed))
+            if path is not None:
+                out.setdefault(key, []).append((seed, path))
+    return out
 
 
-def _summary(r: dict) -> dict:
-    return {"successes": int(r["successes"]), "trials": int(r["trials"]), "success_rate": float(r["success_rate"]),
-            "ci95": [float(x) for x in r["ci95"]], "seeds": [min(r["seeds"]), max(r["seeds"])],
-            "seconds": r.get("seconds")}
+def _summary(rs: list[dict], seeds: list[int]) -> dict:
+    """One cell from the evaluations of a row's policies (one per training seed) on one object, pooled."""
+    from nerfaug.policy.evaluate import wilson_interval
+
+    k, n = sum(int(r["successes"]) for r in rs), sum(int(r["trials"]) for r in rs)
+    return {"successes": k, "trials": n, "success_rate": k / n, "ci95": [float(x) for x in wilson_interval(k, n)],
+            "seeds": [min(min(r["seeds"]) for r in rs), max(max(r["seeds"]) for r in rs)],
+            "seconds": sum(r.get("seconds") or 0.0 for r in rs), "training_seeds": seeds,
+            "per_training_seed": [int(r["successes"]) for r in rs]}
 
 
 def _evaluate_all(cfg, clock, task, d: Path, policies: dict, novel: list[str], errors: dict) -> dict:
@@ -289,22 +310,26 @@ def _evaluate_all(cfg, clock, task, d: Path, policies: dict, novel: list[str], e
     The evaluations still missing run in --eval-workers processes (each trial is single-threaded MuJoCo rendering
     and a small policy, so two processes use two cores)."""
     jobs = []
-    for key, path in policies.items():
+    for key, seeded in policies.items():
         own = [task.original] * cfg.per_novel_original + [key.split("/", 1)[-1]]
         for obj in ([task.original, *novel] if "/" not in key else own):
-            jobs.append((key, obj, path, d / "evals" / f"{key.replace('/', '_')}__{obj}__n{cfg.trials}.json"))
+            for seed, path in seeded:
+                jobs.append((key, obj, path, d / "evals" / f"{_seeded(key, seed)}__{obj}__n{cfg.trials}.json", seed))
     todo = [j for j in jobs if not j[3].is_file()]
     with clock.stage(f"{task.name}: evaluations", not todo):
         _run_evals(cfg, task.name, todo, errors)
-    evals = {}
-    for key, obj, _, js in jobs:
+    done: dict = {}
+    for key, obj, _, js, seed in jobs:
         if js.is_file():
-            evals.setdefault(key, {})[obj] = _summary(json.loads(js.read_text()))
+            done.setdefault((key, obj), []).append((seed, json.loads(js.read_text())))
+    evals = {}
+    for (key, obj), rs in done.items():
+        evals.setdefault(key, {})[obj] = _summary([r for _, r in rs], [s for s, _ in rs])
     return evals
 
 
 def _run_evals(cfg, task: str, todo: list, errors: dict) -> None:
-    jobs = [(path, task, obj, cfg.trials, js) for _, obj, path, js in todo]
+    jobs = [(path, task, obj, cfg.trials, js) for _, obj, path, js, _ in todo]
     for (key, obj, *_), r in zip(todo, lab.evaluate_many(jobs, cfg.device, cfg.eval_workers, cfg.threads)):
         if isinstance(r, Exception):
             errors[f"eval {key} on {obj}"] = f"{type(r).__name__}: {r}"
@@ -332,7 +357,7 @@ def _run_task(cfg, clock, task_name: str) -> dict:
     pictures = {o: _try(errors, f"strip {o}", lambda: _strip(cfg, d, o, data[o])) for o in novel}
     return {"task": task_name, "original": task.original, "novel": novel, "static": task.swap_role == "static",
             "episodes": _n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task_name)),
-            "policy_steps": cfg.steps_for(task_name)[0], "policies": {k: str(v) for k, v in policies.items()},
+            "policy_steps": cfg.steps_for(task_name)[0], "policies": {k: [str(p) for _, p in v] for k, v in policies.items()},
             "evals": evals, "errors": errors, "pictures": {o: p for o, p in pictures.items() if p}}
 
 

@@ -27,7 +27,9 @@ def cell_text(r: dict | None) -> str:
     if not r:
         return "-"
     lo, hi = r["ci95"]
-    return f"{r['successes']}/{r['trials']} = {r['success_rate']:.0%} [{lo:.0%}, {hi:.0%}]"
+    each = r.get("per_training_seed", [])
+    seeds = f" ({', '.join(map(str, each))})" if len(each) > 1 else ""  # successes of each training seed's policy
+    return f"{r['successes']}/{r['trials']} = {r['success_rate']:.0%} [{lo:.0%}, {hi:.0%}]{seeds}"
 
 
 def pooled(parts: list[dict]) -> dict | None:
@@ -62,8 +64,10 @@ def _s(timings: dict, key: str) -> str:
     return "-" if r is None else f"{r['seconds']:.1f}{'*' if r.get('cached') else ''}"
 
 
-def _sum(timings: dict, prefix: str) -> str:
-    rs = [r for k, r in timings.items() if k.startswith(prefix)]
+def _sum(timings: dict, prefix: str, exact: bool = False) -> str:
+    """Seconds of the stages named `prefix...` (exact: `prefix` itself and its `prefix seedK` policies), summed."""
+    rs = [r for k, r in timings.items()
+          if k.startswith(prefix) and (not exact or k == prefix or k.startswith(prefix + " seed"))]
     return f"{sum(r['seconds'] for r in rs):.1f}{'*' if all(r.get('cached') for r in rs) else ''}" if rs else "-"
 
 
@@ -72,12 +76,12 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     for t in (t for t in res["tasks"] if "error" not in t):
         n, o0 = t["task"], t["original"]
         t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), _s(tm, f"NeRF {o0}"), _s(tm, f"{n}: erase"),
-                   _s(tm, f"{n}: train default"), _s(tm, f"{n}: train colour"), _sum(tm, f"{n}: eval"),
+                   _sum(tm, f"{n}: train default", True), _sum(tm, f"{n}: train colour", True), _sum(tm, f"{n}: eval"),
                    _sum(tm, f"{n}: ")])
         for o in t["novel"]:
             t2.append([n, o, _s(tm, f"capture {o}"), _s(tm, f"NeRF {o}"), _s(tm, f"{n}: augment {o}"),
                        _s(tm, f"{n}: paste2d {o}"), _s(tm, f"{n}: record oracle {o}"),
-                       *(_s(tm, f"{n}: train {m}/{o}") for m in PER_NOVEL)])
+                       *(_sum(tm, f"{n}: train {m}/{o}", True) for m in PER_NOVEL)])
     total = sum(r["seconds"] for r in tm.values())
     return {
         "Time per task, the layout of the paper's Table 3 (seconds on this machine; * = cached this run)": (
@@ -106,7 +110,7 @@ def fidelity_tables(path: Path | None) -> dict | None:
 NOTES = """Cells: successes/trials = rate [95% Wilson interval]; every policy of a task ran the same evaluation seeds
 1,000,000.. (recording seeds are below 1,000,000). NeRF-Aug, 2D paste and Oracle are one policy per novel object;
 their original-object cell pools the trials of those policies. {mix} Default and Colour saw the original demos only
-({n} episodes). Policies: {steps} steps{budget}, {px} px input from {cams}. The 2D paste puts the nearest capture
+({n} episodes). Policies: {steps} steps{budget}, {px} px input from {cams}. {seeds} The 2D paste puts the nearest capture
 photo's cut-out into the box of the original's mask over the original frame (augment.baseline2d). {fingers}"""
 
 
@@ -119,8 +123,13 @@ def _notes(res: dict) -> str:
     cams = _with_overrides("+".join(c["cameras"]), c.get("task_cameras", ()))
     fingers = ("NeRF-Aug's wrist views show the fingers closed on the novel object (augment --gripper-mjcf)."
                if c.get("redraw_fingers") else "NeRF-Aug's wrist views keep the demo's fingers (at the original's width).")
+    k = c.get("policy_seeds", 1)
+    seeds = (f"Every row is {k} policies (training seeds 0-{k - 1}); a cell pools their trials, the successes of each "
+             "in brackets, and the train columns below sum them." if k > 1 else
+             "Every row is one policy (training seed 0): the interval covers the trials, not the spread over "
+             "training seeds (--policy-seeds).")
     return NOTES.format(mix=mix, n=c["episodes"], steps=steps, budget=budget, cams=cams, px=c["image_size"],
-                        fingers=fingers).replace("\n", " ")
+                        fingers=fingers, seeds=seeds).replace("\n", " ")
 
 
 def _with_overrides(value: str, per_task) -> str:
