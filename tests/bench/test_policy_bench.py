@@ -256,14 +256,16 @@ def test_a_dataset_of_an_older_erase_cache_goes_with_its_policy_and_evals(tmp_pa
         (d / "augmented" / novel).mkdir(parents=True)
         prov = {"erase_cache_key": key, "object_model_hash": h}
         (d / "augmented" / novel / "meta.json").write_text(json.dumps({"extra": {"provenance": prov}}))
-        (d / "policies" / f"nerfaug_{novel}").mkdir(parents=True)
-        (d / "evals").mkdir(exist_ok=True)
-        (d / "evals" / f"nerfaug_{novel}__{novel}__n20.json").write_text("{}")
+        for seeded in (f"nerfaug_{novel}", f"nerfaug_{novel}_seed1"):  # training seeds 0 and 1
+            (d / "policies" / seeded).mkdir(parents=True)
+            (d / "evals").mkdir(exist_ok=True)
+            (d / "evals" / f"{seeded}__{novel}__n20.json").write_text("{}")
     (d / "evals" / "default__popcorn__n20.json").write_text("{}")
     for novel in ("popcorn", "yellow_book", "blue_ketchup"):
         pb._drop_stale(d, "augmented", "nerfaug", novel, model)
     for novel in ("popcorn", "blue_ketchup"):  # another erase cache; another model
-        assert not (d / "augmented" / novel).exists() and not (d / "policies" / f"nerfaug_{novel}").exists()
+        assert not (d / "augmented" / novel).exists() and not list((d / "policies").glob(f"nerfaug_{novel}*"))
     assert sorted(p.name for p in (d / "evals").iterdir()) == ["default__popcorn__n20.json",
-                                                               "nerfaug_yellow_book__yellow_book__n20.json"]
+                                                               "nerfaug_yellow_book__yellow_book__n20.json",
+                                                               "nerfaug_yellow_book_seed1__yellow_book__n20.json"]
     assert (d / "augmented" / "yellow_book" / "meta.json").is_file() and (d / "policies" / "nerfaug_yellow_book").is_dir()

@@ -226,9 +226,10 @@ def _drop_stale(d: Path, product: str, method: str, novel: str, model: Path) -> 
     trained on it and that policy's evaluations: they would be resumed as done."""
     if lab.drop_if_stale(d / product / novel, d / "erase", model):
         for p in [d / "policies" / f"{method}_{novel}", *(d / "policies").glob(f"{method}_{novel}_seed*")]:
-            shutil.rmtree(p, ignore_errors=True)
-        for js in [*(d / "evals").glob(f"{method}_{novel}__*.json"), *(d / "evals").glob(f"{method}_{novel}_seed*__*.json")]:
-            js.unlink()
+            shutil.rmtree(p, ignore_errors=True)  # every training seed's policy (--policy-seeds)
+        for pattern in ("__*.json", "_seed*__*.json"):
+            for js in (d / "evals").glob(f"{method}_{novel}{pattern}"):
+                js.unlink()
 
 
 def _try(errors: dict, key: str, fn):
