@@ -37,7 +37,7 @@ import tyro
 
 from nerfaug.augment.erase_cache import VERSION as ERASE_CACHE_VERSION
 from nerfaug.bench import lab, report
-from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, label, print_summary,
+from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, label, pooled, print_summary,
                                            write_report)
 
 ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
@@ -297,11 +297,7 @@ def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) ->
 
 def _summary(rs: list[dict], seeds: list[int]) -> dict:
     """One cell from the evaluations of a row's policies (one per training seed) on one object, pooled."""
-    from nerfaug.policy.evaluate import wilson_interval
-
-    k, n = sum(int(r["successes"]) for r in rs), sum(int(r["trials"]) for r in rs)
-    return {"successes": k, "trials": n, "success_rate": k / n, "ci95": [float(x) for x in wilson_interval(k, n)],
-            "seeds": [min(min(r["seeds"]) for r in rs), max(max(r["seeds"]) for r in rs)],
+    return {**pooled(rs), "seeds": [min(min(r["seeds"]) for r in rs), max(max(r["seeds"]) for r in rs)],
             "seconds": sum(r.get("seconds") or 0.0 for r in rs), "training_seeds": seeds,
             "per_training_seed": [int(r["successes"]) for r in rs]}
 

@@ -33,7 +33,8 @@ def cell_text(r: dict | None) -> str:
 
 
 def pooled(parts: list[dict]) -> dict | None:
-    """Several policies' trials on one object as one binomial sample (the per-novel rows' original column)."""
+    """Several policies' trials on one object as one binomial sample (a row's training seeds; the per-novel rows'
+    original column)."""
     from nerfaug.policy.evaluate import wilson_interval
 
     if not parts:
