@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nerfaug.bench import lab
 from nerfaug.bench import policy_bench as pb
 from nerfaug.bench import policy_report as pr
 from nerfaug.data.episodes import DatasetReader
@@ -89,7 +90,6 @@ def tiny(tmp_path_factory):
     """The tiny real lab dataset of tests/augment/test_pipeline.py (a module fixture there, not a conftest)."""
     from nerfaug.augment.erase import run_erase
     from nerfaug.augment.erase_config import EraseConfig
-    from nerfaug.bench import lab
 
     root = tmp_path_factory.mktemp("paste")
     demos = lab.record_demos("lift_up_high", "", 2, 0, root / "demos", size=48)
@@ -109,7 +109,6 @@ def test_a_complete_paste_dataset_is_kept_as_made_after_a_move(tiny, tmp_path):
     import shutil
 
     from nerfaug.augment.baseline2d import write_baseline_dataset
-    from nerfaug.bench import lab
     from nerfaug.sim.tasks import get_task
 
     root, demos, cap, model, cache = tiny
@@ -269,3 +268,15 @@ def test_a_dataset_of_an_older_erase_cache_goes_with_its_policy_and_evals(tmp_pa
                                                                "nerfaug_yellow_book__yellow_book__n20.json",
                                                                "nerfaug_yellow_book_seed1__yellow_book__n20.json"]
     assert (d / "augmented" / "yellow_book" / "meta.json").is_file() and (d / "policies" / "nerfaug_yellow_book").is_dir()
+
+
+def test_a_resumed_stage_is_timed_with_what_its_earlier_runs_spent(tmp_path):
+    clock = lab.StageClock(tmp_path / "timings.json")
+    assert lab.policy_state(tmp_path / "no_policy") == (False, 0.0)
+    with clock.stage("train default", False, seconds_before=100.0):  # resumed from a checkpoint 100 s in
+        pass
+    assert 100.0 <= clock.rows["train default"]["seconds"] < 101.0 and not clock.rows["train default"]["cached"]
+    with clock.stage("train default", True, seconds_before=5.0):  # finished: the recorded time stands
+        pass
+    again = lab.StageClock(tmp_path / "timings.json").rows["train default"]
+    assert 100.0 <= again["seconds"] < 101.0 and again["cached"]

@@ -7,7 +7,7 @@ import torch
 from nerfaug.policy import (ActionNormalizer, BCPolicy, CheckpointError, PolicyConfig, PolicySpec, TrainConfig,
                             load_policy, read_config, save_checkpoint, train)
 from nerfaug.policy.checkpoint import WEIGHTS, load_train_state
-from nerfaug.policy.train import check_compatible
+from nerfaug.policy.train import check_compatible, seconds_trained
 from nerfaug.policy.cache import cache_from_episodes
 
 SMALL = dict(image_size=32, encoder_channels=(8, 16), keypoints=8, d_model=32, heads=4, layers=1, head_hidden=32,
@@ -93,6 +93,27 @@ def test_train_writes_resumes_and_records_provenance(tmp_path, make_episodes, ma
     train(cfg, log=lambda s: None)
     assert read_config(tmp_path / "pol")["step"] == 6
     json.dumps(read_config(tmp_path / "pol"))  # plain JSON throughout
+
+
+def test_a_resumed_training_counts_and_budgets_the_seconds_of_its_earlier_runs(tmp_path, make_episodes, make_dataset):
+    data = make_dataset(tmp_path / "demos", make_episodes(2, 8, 32, cameras=("wrist",)))
+    cfg = TrainConfig(datasets=(data,), output=tmp_path / "pol", policy=PolicyConfig(**SMALL), steps=2,
+                      batch_size=2, log_every=0)
+    train(cfg, log=lambda s: None)
+    path = tmp_path / "pol" / "config.json"
+    c = json.loads(path.read_text())
+    assert c["provenance"]["train_seconds"] == c["provenance"]["seconds_trained"] == seconds_trained(tmp_path / "pol")
+    c["provenance"]["seconds_trained"] = 1000.0  # as if the earlier run had trained for 1000 s
+    path.write_text(json.dumps(c))
+    cfg.steps, cfg.resume = 4, True
+    train(cfg, log=lambda s: None)
+    c = read_config(tmp_path / "pol")
+    assert c["step"] == 4 and 1000.0 <= c["provenance"]["train_seconds"] < 1100.0
+    cfg.steps, cfg.time_budget_s = 8, 500.0  # the budget is spent already: the resume trains no step
+    train(cfg, log=lambda s: None)
+    again = read_config(tmp_path / "pol")
+    assert again["step"] == 4 and again["provenance"]["final_loss"] == c["provenance"]["final_loss"]  # not NaN
+    assert seconds_trained(tmp_path / "nothing") == 0.0
 
 
 def test_resume_on_other_data_and_incompatible_data_are_errors(tmp_path, make_episodes, make_dataset):

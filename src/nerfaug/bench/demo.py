@@ -101,10 +101,10 @@ def run_demo(cfg: DemoConfig) -> dict:
         lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device)
     with clock.stage("augment (render + composite)", False):
         aug = lab.augment(p["demos"], [models["novel"]], p["erase"], p["augmented"], static, cfg.device)[0]
-    with clock.stage("train Default policy", (p["policy_default"] / "config.json").is_file()):
+    with clock.stage("train Default policy", *lab.policy_state(p["policy_default"])):
         lab.train_policy([p["demos"]], p["policy_default"], cfg.policy_steps, cfg.policy_budget_s, cfg.image_size,
                          cfg.device, threads=cfg.threads)
-    with clock.stage("train NeRF-Aug policy", (p["policy_nerfaug"] / "config.json").is_file()):
+    with clock.stage("train NeRF-Aug policy", *lab.policy_state(p["policy_nerfaug"])):
         lab.train_policy([p["demos"], aug], p["policy_nerfaug"], cfg.policy_steps, cfg.policy_budget_s,
                          cfg.image_size, cfg.device, threads=cfg.threads)
     cells = [(name, role, obj) for name in ("default", "nerfaug")

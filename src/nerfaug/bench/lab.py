@@ -25,13 +25,15 @@ class StageClock:
         self.rows: dict[str, dict] = json.loads(self.path.read_text()) if self.path.is_file() else {}
 
     @contextmanager
-    def stage(self, name: str, done: bool):
+    def stage(self, name: str, done: bool, seconds_before: float = 0.0):
+        """`seconds_before`: what earlier, interrupted runs of a resumable stage spent (a policy's checkpoint
+        saved mid-training knows it), added so a resumed stage is not timed by its last part alone."""
         t0 = time.perf_counter()
         yield
         if done and name in self.rows:
             self.rows[name] = {**self.rows[name], "cached": True}
         else:
-            self.rows[name] = {"seconds": round(time.perf_counter() - t0, 2), "cached": bool(done)}
+            self.rows[name] = {"seconds": round(seconds_before + time.perf_counter() - t0, 2), "cached": bool(done)}
         write_json_atomic(self.path, self.rows)
 
 
@@ -156,6 +158,13 @@ def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, i
                           threads=threads, seed=seed, log_every=0, resume=(out / "config.json").is_file(),
                           policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)))
     return out
+
+
+def policy_state(out: Path) -> tuple[bool, float]:
+    """(finished, seconds trained so far) of a policy folder: a StageClock.stage's `done` and `seconds_before`."""
+    from nerfaug.policy.train import seconds_trained
+
+    return policy_done(out), seconds_trained(out)
 
 
 def policy_done(out: Path) -> bool:

@@ -287,7 +287,7 @@ def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) ->
     for seed in range(cfg.policy_seeds):  # seed by seed: a run cut short leaves every row as many seeds
         for key, (datasets, jitter) in jobs.items():
             p, name = d / "policies" / _seeded(key, seed), key + (f" seed{seed}" if seed else "")
-            with clock.stage(f"{task_name}: train {name}", lab.policy_done(p)):
+            with clock.stage(f"{task_name}: train {name}", *lab.policy_state(p)):
                 path = _try(errors, name, lambda: lab.train_policy(datasets, p, steps, budget_s, cfg.image_size,
                                                                    cfg.device, jitter, cfg.threads, seed))
             if path is not None:

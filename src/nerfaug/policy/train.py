@@ -110,8 +110,10 @@ def check_compatible(spec: PolicySpec, cache: FrameCache, what: str) -> None:
 
 def fit(model: BCPolicy, cache: FrameCache, cfg: TrainConfig, start_step: int = 0,
         optimizer: torch.optim.Optimizer | None = None, rng: torch.Generator | None = None,
-        on_step: Callable[[int, dict], None] | None = None) -> tuple[torch.optim.Optimizer, torch.Generator, int]:
-    """Optimise `model` on windows of `cache` from start_step to cfg.steps (or the time budget)."""
+        on_step: Callable[[int, dict], None] | None = None,
+        spent_s: float = 0.0) -> tuple[torch.optim.Optimizer, torch.Generator, int]:
+    """Optimise `model` on windows of `cache` from start_step to cfg.steps (or the time budget, of which
+    `spent_s` seconds went to earlier runs of a resumed training)."""
     if optimizer is None:
         optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     if rng is None:
@@ -119,7 +121,7 @@ def fit(model: BCPolicy, cache: FrameCache, cfg: TrainConfig, start_step: int = 
     model.train()
     t0, step = time.monotonic(), start_step
     while step < cfg.steps:
-        if cfg.time_budget_s and time.monotonic() - t0 > cfg.time_budget_s:
+        if cfg.time_budget_s and spent_s + time.monotonic() - t0 > cfg.time_budget_s:
             break
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr * lr_factor(step, cfg.steps, cfg.warmup_steps)
@@ -148,9 +150,11 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Path:
         f"{cfg.policy.image_size} px, in {time.monotonic() - t_load:.1f} s")
     provenance = {"datasets": [d.to_dict() for d in cache.datasets], "train": _plain(cfg),
                   "nerfaug_version": __version__}
+    old_prov: dict = {}
     if cfg.resume:
         model = ckpt.load_policy(cfg.output, cfg.device)
-        old = ckpt.read_config(cfg.output)["provenance"]["datasets"]
+        old_prov = ckpt.read_config(cfg.output)["provenance"]
+        old = old_prov["datasets"]
         if [d["sha256"] for d in old] != [d.sha256 for d in cache.datasets]:
             raise ValueError(f"--resume: {cfg.output} was trained on other data ({[d['path'] for d in old]}); "
                              f"pass the same datasets or drop --resume")
@@ -162,8 +166,10 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Path:
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     rng = torch.Generator().manual_seed(cfg.seed)
     start = ckpt.load_train_state(cfg.output, optimizer, rng) if cfg.resume else 0
+    spent = _seconds(old_prov)
     if cfg.resume:
-        log(f"resumed {cfg.output} at step {start} (architecture and statistics from the checkpoint)")
+        log(f"resumed {cfg.output} at step {start} after {spent:.0f} s of training (architecture and statistics "
+            f"from the checkpoint)")
     t0, last = time.monotonic(), {"loss": float("nan")}
 
     def on_step(step: int, metrics: dict) -> None:
@@ -172,14 +178,31 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Path:
             log(f"step {step}/{cfg.steps}  loss {metrics['loss']:.4f}  l1 {metrics['l1_next_action']:.4f}  "
                 f"{(time.monotonic() - t0) / max(1, step - start):.3f} s/step")
         if step % cfg.save_every == 0 and step < cfg.steps:
+            provenance["seconds_trained"] = round(spent + time.monotonic() - t0, 1)
             ckpt.save_checkpoint(cfg.output, model, step, provenance, optimizer, rng)
 
-    _, _, step = fit(model, cache, cfg, start, optimizer, rng, on_step)
-    provenance["train_seconds"] = round(time.monotonic() - t0, 1)
-    provenance["final_loss"] = last["loss"]
+    _, _, step = fit(model, cache, cfg, start, optimizer, rng, on_step, spent)
+    provenance["train_seconds"] = provenance["seconds_trained"] = round(spent + time.monotonic() - t0, 1)
+    # No step this run (the steps or the budget were reached before): the loss is the earlier run's.
+    provenance["final_loss"] = last["loss"] if math.isfinite(last["loss"]) else old_prov.get("final_loss")
     ckpt.save_checkpoint(cfg.output, model, step, provenance, optimizer, rng)
-    log(f"saved {cfg.output} at step {step} after {provenance['train_seconds']} s (loss {last['loss']:.4f})")
+    loss = provenance["final_loss"]
+    log(f"saved {cfg.output} at step {step} after {provenance['train_seconds']} s"
+        + (f" (loss {loss:.4f})" if loss is not None else ""))
     return cfg.output
+
+
+def seconds_trained(policy: Path) -> float:
+    """Training seconds behind a checkpoint, over every run that resumed it (0 where none is there).
+    Periodic saves record `seconds_trained`; the final save also `train_seconds` (older checkpoints: that alone)."""
+    try:
+        return _seconds(ckpt.read_config(policy).get("provenance", {}))
+    except ckpt.CheckpointError:  # none there, or unreadable: a resume says why
+        return 0.0
+
+
+def _seconds(provenance: dict) -> float:
+    return float(provenance.get("seconds_trained", provenance.get("train_seconds", 0.0)))
 
 
 def _plain(cfg: TrainConfig) -> dict:
