@@ -46,3 +46,20 @@ def test_objects_settle_at_the_support_plane():
         env.reset(seed)
         assert abs(env.T_world_obj0[2, 3] - SUPPORT_Z) < 0.002  # base on the table after physics settles
         np.testing.assert_allclose(env.T_world_obj0[:3, 2], [0, 0, 1], atol=1e-2)  # still upright
+
+
+def test_the_far_copy_of_a_scan_is_coarser_keeps_its_shape_and_sits_beside_the_full_one():
+    import mujoco
+
+    from nerfaug.sim.assets import read_msh
+    from nerfaug.sim.env import LabEnv
+
+    full, far = get_object("red_bowl"), get_object("red_bowl", far=True)
+    mesh = lambda o: next(a for tag, a in o.assets if tag == "mesh")
+    f_full, f_far = (len(read_msh(mesh(o)["file"])[3]) for o in (full, far))
+    assert f_far < f_full / 2 and mesh(far)["name"] == mesh(full)["name"] + "@far"
+    np.testing.assert_allclose(far.bounds_max - far.bounds_min, full.bounds_max - full.bounds_min, atol=0.008)
+    # serve_on_plate with the red bowl in place of the plate: the clutter's far bowl and the task's full one
+    env = LabEnv("serve_on_plate", "red_bowl", cameras={}, render=False)
+    names = {mujoco.mj_id2name(env.model, mujoco.mjtObj.mjOBJ_MESH, i) for i in range(env.model.nmesh)}
+    assert {mesh(full)["name"], mesh(far)["name"]} <= names

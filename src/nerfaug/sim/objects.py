@@ -24,6 +24,7 @@ from nerfaug.sim.assets import (AssetError, assets_root, brushed_metal, decimate
 
 MIN_SIZE_M, MAX_SIZE_M = 0.01, 0.6  # plausible largest extent of a tabletop object
 MESH_CELL_M = 0.004  # decimation cell for scanned meshes (0 keeps the full scans)
+FAR_CELL_M = 0.008  # the coarser copy drawn as clutter at the far edge of the table (below the static view's ~1 cm pixel)
 
 
 class UnknownNameError(KeyError, ValueError):
@@ -165,14 +166,14 @@ def canonicalize(name: str, description: str, assets: list, visual: list, collis
 
 
 # ----------------------------------------------------------------------------------------------- libero assets
-def _parse_libero_xml(name: str, xml_path: Path) -> tuple[list, list, list]:
+def _parse_libero_xml(name: str, xml_path: Path, far: bool = False) -> tuple[list, list, list]:
     root = ET.parse(xml_path).getroot()
     base = xml_path.parent
     assets, ren = [], {}
     asset_el = root.find("asset")
     for el in (asset_el if asset_el is not None else []):
         a = dict(el.attrib)
-        new = f"{name}/{a['name']}"
+        new = f"{name}/{a['name']}" + ("@far" if far and el.tag == "mesh" else "")  # beside the full copy
         ren[a["name"]] = new
         a["name"] = new
         if el.tag == "texture":
@@ -181,7 +182,8 @@ def _parse_libero_xml(name: str, xml_path: Path) -> tuple[list, list, list]:
             a["file"] = str(base / a["file"])
             if a["file"].endswith(".msh") and MESH_CELL_M > 0:  # scans are far denser than a 128 px camera resolves
                 scale = float(a.get("scale", "1").split()[0])
-                a["file"] = decimated_msh(a["file"], scale, MESH_CELL_M)
+                a["file"] = (decimated_msh(a["file"], scale, FAR_CELL_M, min_faces=1000) if far
+                             else decimated_msh(a["file"], scale, MESH_CELL_M))
         elif el.tag == "material":
             a.pop("reflectance", None)  # planar reflections are slow on a software renderer and wrong on meshes
             a.setdefault("specular", "0.3")
@@ -226,11 +228,11 @@ _LIBERO = {
 }
 
 
-def _libero_object(name: str) -> SimObject:
+def _libero_object(name: str, far: bool = False) -> SimObject:
     folder, R_up, desc, extra = _LIBERO[name]
     d = assets_root() / folder
     xml = d / f"{name}.xml"
-    assets, visual, collision = _parse_libero_xml(name, xml)
+    assets, visual, collision = _parse_libero_xml(name, xml, far)
     return canonicalize(name, desc, assets, visual, collision, R_up, str(xml), **extra)
 
 
@@ -381,10 +383,12 @@ def check_object_name(name: str) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def get_object(name: str, scale: float = 1.0, up: str = "z") -> SimObject:
-    """A registered object by name, or a user mesh when `name` is a path to a .obj/.stl/.msh (with scale, up)."""
+def get_object(name: str, scale: float = 1.0, up: str = "z", far: bool = False) -> SimObject:
+    """A registered object by name, or a user mesh when `name` is a path to a .obj/.stl/.msh (with scale, up).
+    far: scanned meshes decimated to FAR_CELL_M, for clutter no camera sees close (the software rasteriser's time
+    goes with the triangle count, not the pixels: the full scans of four clutter objects doubled each render)."""
     if name in _LIBERO:
-        return _libero_object(name)
+        return _libero_object(name, far)
     if name in _PROCEDURAL:
         return _PROCEDURAL[name]()
     check_object_name(name)

@@ -143,10 +143,9 @@ def dish_rack_geoms(plate_mesh: str, plate_material: str) -> list[dict]:
     for i in range(9):
         x = -0.16 + 0.04 * i
         for y in (-0.09, 0.09):
-            g.append({"type": "cylinder", "size": "0.003 0.05", "pos": f"{x:.3f} {y} 0.07", "rgba": "0.7 0.72 0.75 1"})
+            g.append({"type": "box", "size": "0.003 0.003 0.05", "pos": f"{x:.3f} {y} 0.07", "rgba": "0.7 0.72 0.75 1"})
     for y in (-0.09, 0.09):
-        g.append({"type": "cylinder", "size": "0.003 0.18", "pos": f"0 {y} 0.12", "euler": "0 1.5708 0",
-                  "rgba": "0.7 0.72 0.75 1"})
+        g.append({"type": "box", "size": "0.18 0.003 0.003", "pos": f"0 {y} 0.12", "rgba": "0.7 0.72 0.75 1"})
     for i, x in enumerate((-0.1, -0.02, 0.06)):
         g.append({"type": "mesh", "mesh": plate_mesh, "material": plate_material,
                   "pos": f"{x:.3f} 0.0 0.095", "euler": f"0 {1.5708 - 0.08 * i:.4f} 0"})

@@ -152,10 +152,10 @@ def clutter() -> list[Placement]:
                                             [0, 0, 1]]), np.array([x, y, z]))
     return [
         Placement("clutter/chest", get_object("chest_closed"), rz(0.1, 0.55, -0.5), "static"),
-        Placement("clutter/pan", get_object("chefmate_8_frypan"), rz(2.4, 0.52, 0.08), "static"),
-        Placement("clutter/mug", get_object("red_coffee_mug"), rz(0.6, 0.47, -0.2), "static"),
-        Placement("clutter/bowl", get_object("red_bowl"), rz(0.0, 0.6, 0.3), "static"),
-        Placement("clutter/milk", get_object("yellow_milk"), rz(0.3, 0.62, -0.28), "static"),
+        Placement("clutter/pan", get_object("chefmate_8_frypan", far=True), rz(2.4, 0.52, 0.08), "static"),
+        Placement("clutter/mug", get_object("red_coffee_mug", far=True), rz(0.6, 0.47, -0.2), "static"),
+        Placement("clutter/bowl", get_object("red_bowl", far=True), rz(0.0, 0.6, 0.3), "static"),
+        Placement("clutter/milk", get_object("yellow_milk", far=True), rz(0.3, 0.62, -0.28), "static"),
     ]
 
 
