@@ -11,15 +11,16 @@ TINY = dict(image_size=32, encoder_channels=(8, 16), keypoints=8, d_model=32, he
             chunk=3, history=2, dropout=0.0, random_shift=0, color_jitter=0.0)
 
 
-@pytest.fixture(scope="module")
-def trained(make_episodes):
+@pytest.fixture(scope="module", params=["fp32", "bf16"])
+def trained(make_episodes, request):
     torch.manual_seed(0)
     episodes = make_episodes(6, 12, 32, seed=0)
     cache = cache_from_episodes(episodes, ["wrist"], 32)
     spec = PolicySpec(["wrist"], 7, ActionNormalizer.fit(cache.actions.numpy()))
     model = BCPolicy(PolicyConfig(**TINY, inference="receding"), spec)
     losses = []
-    fit(model, cache, TrainConfig(datasets=("unused",), steps=200, batch_size=32, lr=3e-3, warmup_steps=20),
+    fit(model, cache, TrainConfig(datasets=("unused",), steps=200, batch_size=32, lr=3e-3, warmup_steps=20,
+                                   precision=request.param),
         on_step=lambda step, m: losses.append(m["loss"]))
     return model, episodes, losses
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from nerfaug.policy import PolicyConfig, TrainConfig, load_policy, read_config, train
-from nerfaug.policy.train import lr_factor
+from nerfaug.policy.train import lr_factor, native_bf16, resolve_precision
 
 SMALL = dict(image_size=32, encoder_channels=(8, 16), keypoints=8, d_model=32, heads=4, layers=1, head_hidden=32,
              chunk=3)
@@ -30,3 +30,15 @@ def test_two_tasks_train_one_film_conditioned_policy(tmp_path, make_episodes, ma
     assert policy.select_action({"wrist": frame}, task="push").shape == (7,)
     with pytest.raises(ValueError, match="pass task="):
         policy.select_action({"wrist": frame})
+
+
+def test_precision_resolves_and_is_recorded(tmp_path, make_episodes, make_dataset):
+    assert resolve_precision("fp32", "cpu") == "fp32" and resolve_precision("bf16", "cpu") == "bf16"
+    assert resolve_precision("auto", "cpu") == ("bf16" if native_bf16("cpu") else "fp32")
+    with pytest.raises(ValueError, match="TrainConfig.precision: found 'fp16'"):
+        TrainConfig(datasets=("d",), precision="fp16")
+    data = make_dataset(tmp_path / "d", make_episodes(2, 6, 32))
+    train(TrainConfig(datasets=(data,), output=tmp_path / "pol", policy=PolicyConfig(**SMALL), steps=2,
+                      batch_size=2, log_every=0, precision="bf16"), log=lambda s: None)
+    prov = read_config(tmp_path / "pol")["provenance"]
+    assert prov["precision"] == "bf16" and np.isfinite(prov["final_loss"])

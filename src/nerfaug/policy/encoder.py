@@ -48,10 +48,11 @@ class SpatialSoftmax(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         M, _, H, W = x.shape
-        logits = self.proj(x).flatten(2) / self.log_temperature.exp()  # [M, K, H*W]
+        # fp32 under bf16 autocast: the expectations are sub-cell positions, bf16 would round them to ~1/128
+        logits = self.proj(x).float().flatten(2) / self.log_temperature.exp()  # [M, K, H*W]
         p = logits.softmax(dim=-1)
-        ys = torch.linspace(-1, 1, H, device=x.device, dtype=x.dtype)
-        xs = torch.linspace(-1, 1, W, device=x.device, dtype=x.dtype)
+        ys = torch.linspace(-1, 1, H, device=x.device, dtype=p.dtype)
+        xs = torch.linspace(-1, 1, W, device=x.device, dtype=p.dtype)
         gy, gx = torch.meshgrid(ys, xs, indexing="ij")
         ex = (p * gx.reshape(1, 1, -1)).sum(-1)
         ey = (p * gy.reshape(1, 1, -1)).sum(-1)

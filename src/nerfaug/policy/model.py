@@ -129,7 +129,7 @@ class BCPolicy(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         """Masked MSE between predicted and target normalised action chunks, over every history step."""
-        pred = self.predict(batch["obs"], batch.get("task"))
+        pred = self.predict(batch["obs"], batch.get("task")).float()  # the loss in fp32 under bf16 autocast
         target = self.spec.normalizer.normalize(batch["actions"].to(pred.dtype))
         mask = batch["mask"].to(pred.dtype)[..., None]
         err = (pred - target) ** 2 * mask
@@ -178,8 +178,10 @@ class BCPolicy(nn.Module):
             self._history.append(x)
         if self._scheduler.needs_chunk():
             was_training = self.training
-            self.eval()
+            if was_training:  # a module-tree walk each way: ~2 ms a step, so only when needed
+                self.eval()
             z = self.predict(torch.stack(list(self._history))[None], t)[0, -1]  # [k, A]
-            self.train(was_training)
+            if was_training:
+                self.train()
             self._scheduler.push(self.spec.normalizer.unnormalize(z.double()).cpu().numpy())
         return self._scheduler.pop().astype(np.float32)

@@ -7,7 +7,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Callable
+from typing import Annotated, Callable, Literal
 
 import torch
 import tyro
@@ -51,6 +51,10 @@ class TrainConfig:
     """torch device, e.g. cpu or cuda (the frame cache lives there too)."""
     threads: int = 0
     """torch.set_num_threads on CPU (0 = leave torch's default)."""
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
+    """Forward and backward in bfloat16 autocast (weights, optimiser and loss stay fp32) or fp32. auto = bf16 where
+    the hardware does it natively (a CUDA GPU with bf16, a CPU with AVX512-BF16 or AMX: ~1.5x faster convs on this
+    project's CPU), else fp32. The precision used is recorded in the checkpoint's provenance."""
     seed: int = 0
     """Seed for weight init and window sampling."""
     save_every: int = 1000
@@ -73,6 +77,7 @@ class TrainConfig:
             (self.weight_decay >= 0, "weight_decay", self.weight_decay, ">= 0"),
             (self.grad_clip >= 0, "grad_clip", self.grad_clip, ">= 0 (0 = off)"),
             (self.threads >= 0, "threads", self.threads, ">= 0 (0 = torch default)"),
+            (self.precision in ("auto", "fp32", "bf16"), "precision", self.precision, "'auto', 'fp32' or 'bf16'"),
             (self.save_every >= 1, "save_every", self.save_every, ">= 1"),
             (self.log_every >= 0, "log_every", self.log_every, ">= 0"),
             (len(set(self.cameras)) == len(self.cameras), "cameras", self.cameras, "unique camera names"),
@@ -80,6 +85,23 @@ class TrainConfig:
         for ok, name, value, expected in checks:
             if not ok:
                 raise ValueError(f"TrainConfig.{name}: found {value!r}, expected {expected}")
+
+
+def native_bf16(device: str) -> bool:
+    """Whether `device` computes bfloat16 natively (emulated bf16 on an older CPU is slower than fp32)."""
+    if torch.device(device).type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:  # not Linux: no cheap way to tell, keep fp32
+        return False
+    return any(f in flags.split() for f in ("avx512_bf16", "amx_bf16"))
+
+
+def resolve_precision(precision: str, device: str) -> str:
+    if precision == "auto":
+        return "bf16" if native_bf16(device) else "fp32"
+    return precision
 
 
 def lr_factor(step: int, steps: int, warmup: int) -> float:
@@ -119,6 +141,7 @@ def fit(model: BCPolicy, cache: FrameCache, cfg: TrainConfig, start_step: int = 
     if rng is None:
         rng = torch.Generator().manual_seed(cfg.seed)
     model.train()
+    bf16 = resolve_precision(cfg.precision, cfg.device) == "bf16"
     t0, step = time.monotonic(), start_step
     while step < cfg.steps:
         if cfg.time_budget_s and spent_s + time.monotonic() - t0 > cfg.time_budget_s:
@@ -126,7 +149,8 @@ def fit(model: BCPolicy, cache: FrameCache, cfg: TrainConfig, start_step: int = 
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr * lr_factor(step, cfg.steps, cfg.warmup_steps)
         batch = cache.sample(cfg.batch_size, model.config.history, model.config.chunk, rng)
-        loss, metrics = model(batch)
+        with torch.autocast(torch.device(cfg.device).type, torch.bfloat16, enabled=bf16):
+            loss, metrics = model(batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip > 0:
@@ -149,7 +173,7 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Path:
     log(f"cached {cache.num_frames} frames of {len(cache.episode_len)} episodes, cameras {cache.cameras}, "
         f"{cfg.policy.image_size} px, in {time.monotonic() - t_load:.1f} s")
     provenance = {"datasets": [d.to_dict() for d in cache.datasets], "train": _plain(cfg),
-                  "nerfaug_version": __version__}
+                  "precision": resolve_precision(cfg.precision, cfg.device), "nerfaug_version": __version__}
     old_prov: dict = {}
     if cfg.resume:
         model = ckpt.load_policy(cfg.output, cfg.device)
