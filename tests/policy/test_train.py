@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -35,6 +37,10 @@ def test_two_tasks_train_one_film_conditioned_policy(tmp_path, make_episodes, ma
 def test_precision_resolves_and_is_recorded(tmp_path, make_episodes, make_dataset):
     assert resolve_precision("fp32", "cpu") == "fp32" and resolve_precision("bf16", "cpu") == "bf16"
     assert resolve_precision("auto", "cpu") == ("bf16" if native_bf16("cpu") else "fp32")
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():  # torch's probe against the kernel's flags
+        flags = cpuinfo.read_text().split()
+        assert native_bf16("cpu") == ("avx512_bf16" in flags or "amx_tile" in flags)
     with pytest.raises(ValueError, match="TrainConfig.precision: found 'fp16'"):
         TrainConfig(datasets=("d",), precision="fp16")
     data = make_dataset(tmp_path / "d", make_episodes(2, 6, 32))

@@ -91,11 +91,9 @@ def native_bf16(device: str) -> bool:
     """Whether `device` computes bfloat16 natively (emulated bf16 on an older CPU is slower than fp32)."""
     if torch.device(device).type == "cuda":
         return torch.cuda.is_bf16_supported()
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:  # not Linux: no cheap way to tell, keep fp32
-        return False
-    return any(f in flags.split() for f in ("avx512_bf16", "amx_bf16"))
+    # torch's own cpuinfo probes (private, in torch since 2.1; where one is missing: fp32)
+    probes = (getattr(torch.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"))
+    return any(probe() for probe in probes if probe is not None)
 
 
 def resolve_precision(precision: str, device: str) -> str:
