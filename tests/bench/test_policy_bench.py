@@ -196,6 +196,10 @@ def test_real_tiny_run_report_and_resume(tmp_path):
     (t,) = res["tasks"]
     assert "error" not in t and not t["errors"], t
     assert (t["cameras"], t["policy_steps"]) == (["wrist", "static"], 7)
+    tm = res["timings"]  # the two policies trained at once (--train-workers 2): each timed within the group
+    assert tm["lift_up_high: train policies"]["seconds"] > 0
+    assert [tm[f"lift_up_high: train {k}"]["within"] for k in ("default", "oracle/yellow_book")] == [
+        "lift_up_high: train policies"] * 2
     for (p,) in t["policies"].values():
         ck = json.loads((Path(p) / "config.json").read_text())
         assert ck["step"] == 7 and ck["spec"]["cameras"] == ["wrist", "static"]
@@ -280,3 +284,20 @@ def test_a_resumed_stage_is_timed_with_what_its_earlier_runs_spent(tmp_path):
         pass
     again = lab.StageClock(tmp_path / "timings.json").rows["train default"]
     assert 100.0 <= again["seconds"] < 101.0 and again["cached"]
+
+
+def test_jobs_run_alongside_others_show_their_seconds_but_count_once(tmp_path):
+    clock = lab.StageClock(tmp_path / "timings.json")
+    with clock.stage("t: train policies", False, seconds_before=30.0):
+        pass
+    clock.record_within("t: train default", 50.0, False, "t: train policies")
+    clock.record_within("t: train oracle/x", 40.0, False, "t: train policies")
+    clock.record_within("t: train default", 99.0, True, "t: train policies")  # finished before: its figure stands
+    rows = lab.StageClock(tmp_path / "timings.json").rows
+    assert rows["t: train default"] == {"seconds": 50.0, "cached": True, "within": "t: train policies"}
+    assert pr._sum(rows, "t: train default", True) == "50.0*"  # the per-policy column shows its own seconds
+    group = rows["t: train policies"]["seconds"]
+    assert 30.0 <= group < 31.0 and pr._sum(rows, "t: ") == f"{group:.1f}"  # the task total: the group's wall clock
+    res = {"timings": rows, "tasks": [], "wall_s_this_run": 1.0, "config": {"train_workers": 2}}
+    (title,) = [k for k in pr.time_tables(res) if k.startswith("All stages")]
+    assert title.startswith(f"All stages: {group:.0f} s")

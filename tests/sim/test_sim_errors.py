@@ -14,6 +14,8 @@ def test_unknown_task_and_object():
         RecordConfig(out=Path("x"), task="stack_blocks")
     with pytest.raises(ValueError, match="unknown object 'banana'; choose one of"):
         RecordConfig(out=Path("x"), object="banana")
+    with pytest.raises(ValueError, match="--workers must be >= 0"):
+        RecordConfig(out=Path("x"), workers=-1)
 
 
 def _cube_obj(path: Path, half: float) -> Path:

@@ -1,5 +1,7 @@
 """record -> DatasetReader round trip; ground truth masks are non-empty and consistent with the frames."""
 
+import dataclasses
+
 import numpy as np
 
 from nerfaug.data.episodes import DatasetReader
@@ -28,6 +30,22 @@ def test_record_round_trip(recorded):
     T_go = inv_T(ep.T_world_gripper[held]) @ ep.extras["T_world_obj"][held]
     assert np.abs(T_go[:, :3, 3] - T_go[0, :3, 3]).max() < 0.01
     assert ep.extras["T_world_obj"][-1, 2, 3] - SUPPORT_Z > 0.15
+
+
+def test_episodes_recorded_at_once_are_the_ones_recorded_in_turn(recorded, tmp_path):
+    from nerfaug.sim.record import RecordConfig, record
+
+    alone = DatasetReader(recorded[0])  # seed 3, recorded in this process
+    cfg = RecordConfig(out=tmp_path / "two", task="lift_up_high", episodes=2, seed=3, width=48, height=48, workers=2)
+    assert record(cfg)["episodes"] == 2
+    r = DatasetReader(cfg.out)
+    assert [r.load(i).seed for i in r.indices] == [3, 4]  # in seed order
+    a, b = alone.load(alone.indices[0]), r.load(r.indices[0])
+    np.testing.assert_array_equal(a.frames["wrist"], b.frames["wrist"])
+    np.testing.assert_array_equal(a.actions, b.actions)
+    record(dataclasses.replace(cfg, episodes=3))  # resumes after seed 4
+    r = DatasetReader(cfg.out)
+    assert [r.load(i).seed for i in r.indices] == [3, 4, 5]
 
 
 def test_groundtruth_masks(recorded, tmp_path):

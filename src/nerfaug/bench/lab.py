@@ -36,6 +36,15 @@ class StageClock:
             self.rows[name] = {"seconds": round(seconds_before + time.perf_counter() - t0, 2), "cached": bool(done)}
         write_json_atomic(self.path, self.rows)
 
+    def record_within(self, name: str, seconds: float, done: bool, within: str) -> None:
+        """A job's own seconds inside the stage `within`, which ran it alongside others: shown per job, left out
+        of the totals (`within`'s wall clock counts them once)."""
+        if not (done and name in self.rows):
+            self.rows[name] = {"seconds": round(seconds, 2), "cached": bool(done), "within": within}
+        else:
+            self.rows[name] = {**self.rows[name], "cached": True}
+        write_json_atomic(self.path, self.rows)
+
 
 def record_demos(task: str, obj: str, n: int, seed: int, out: Path, cameras=("wrist",), size: int = 128) -> Path:
     from nerfaug.sim.record import RecordConfig, record
@@ -194,22 +203,40 @@ def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "c
     """evaluate_policy for each (policy, task, object, trials, out_json), `workers` at a time in spawned processes
     (a trial is single-threaded MuJoCo rendering plus a small policy: two processes use two cores). Returns each
     job's result, or the exception it raised, in order; finished JSON files are not rerun."""
+    return run_many(_eval_job, jobs, (device,), workers, threads)
+
+
+def train_many(jobs: list[tuple], device: str = "cpu", workers: int = 2, threads: int = 0) -> list[Path | Exception]:
+    """train_policy for each (datasets, out, steps, budget_s, image_size) + (color_jitter, seed), `workers` at a
+    time in spawned processes. Small convs scale poorly over threads: on 2 cores two 1-thread trainings make 1.3x
+    the steps of one 2-thread training (docs/benchmarks/policy_bench.md). Finished policies are not retrained."""
+    args = [(*j[:5], device, *j[5:]) for j in jobs]
+    return run_many(_train_job, args, (), workers, threads)
+
+
+def _train_job(datasets, out, steps, budget_s, image_size, device, color_jitter, seed, threads) -> Path:
+    return train_policy(datasets, out, steps, budget_s, image_size, device, color_jitter, threads, seed)
+
+
+def run_many(fn, jobs: list[tuple], extra: tuple, workers: int, threads: int) -> list:
+    """fn(*job, *extra, threads_per_worker) per job, `workers` at a time in spawned processes (1: in this one);
+    each job's result or the exception it raised, in order."""
     from nerfaug.workers import spawn_pool
 
     cores = os.cpu_count() or 1
     workers = min(workers or cores, max(len(jobs), 1))
     per = max(1, (threads or cores) // workers)
-    args = [(*j, device, per) for j in jobs]
+    args = [(*j, *extra, per) for j in jobs]
     if workers <= 1:
         out = []
         for a in args:
             try:
-                out.append(_eval_job(*a))
+                out.append(fn(*a))
             except Exception as e:  # noqa: BLE001 - the caller reports it per job
                 out.append(e)
         return out
     with spawn_pool(workers) as pool:
-        futures = [pool.submit(_eval_job, *a) for a in args]
+        futures = [pool.submit(fn, *a) for a in args]
         return [f.exception() or f.result() for f in futures]
 
 

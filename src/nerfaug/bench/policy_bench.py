@@ -39,6 +39,7 @@ from nerfaug.augment.erase_cache import VERSION as ERASE_CACHE_VERSION
 from nerfaug.bench import lab, report
 from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, label, pooled, print_summary,
                                            write_report)
+from nerfaug.workers import n_workers
 
 ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
 # The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
@@ -82,8 +83,9 @@ class PolicyBenchConfig:
     policy_seeds: int = 1
     """Policies per row, trained with seeds 0..K-1; each cell pools their trials (K x --trials). Raising it
     later reuses the policies and evaluations already made (K times the policy time)."""
-    policy_budget_s: float = 90.0
-    """Wall-clock cap per policy's training (0 = none)."""
+    policy_budget_s: float = 300.0
+    """Wall-clock cap per policy's training, per --policy-steps (0 = none): a safety net, not a schedule. Two at
+    once (--train-workers 2) a 1,500-step policy took ~100-240 s on 2 busy cores."""
     image_size: int = 64
     """Policy input side in pixels (frames are recorded at 128x128 and downscaled)."""
     color_jitter: float = 0.3
@@ -107,6 +109,10 @@ class PolicyBenchConfig:
     """Torch device (cpu or cuda)."""
     threads: int = 0
     """Torch CPU threads for training and evaluation (0: all cores; split between --eval-workers)."""
+    train_workers: int = 2
+    """Policies trained at once in this many processes, the threads split between them (0: one per CPU core). On
+    2 cores two 1-thread trainings make 1.3x the steps of one 2-thread training; each policy's own seconds, and
+    so the share of --policy-budget-s it uses, grow ~1.5x."""
     eval_workers: int = 2
     """Evaluations run in this many processes at once (0: one per CPU core)."""
     seed: int = 0
@@ -141,6 +147,7 @@ class PolicyBenchConfig:
                   ("policy_seeds", self.policy_seeds >= 1, ">= 1"),
                   ("policy_budget_s", self.policy_budget_s >= 0, ">= 0 (0 = none)"),
                   ("color_jitter", 0 < self.color_jitter <= 1, "in (0, 1]"), ("threads", self.threads >= 0, ">= 0"),
+                  ("train_workers", self.train_workers >= 0, ">= 0 (0 = one per core)"),
                   ("eval_workers", self.eval_workers >= 0, ">= 0 (0 = one per core)"),
                   ("strip_frames", self.strip_frames >= 1, ">= 1")]
         for name, ok, want in checks:
@@ -283,15 +290,24 @@ def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) ->
         for m, ds in per.items():
             if ds is not None:
                 jobs[f"{m}/{novel}"] = (([d / "demos"] if cfg.mix else []) + [Path(ds)], 0.0)
-    out, (steps, budget_s) = {}, cfg.steps_for(task_name)
+    (steps, budget_s), todo = cfg.steps_for(task_name), []
     for seed in range(cfg.policy_seeds):  # seed by seed: a run cut short leaves every row as many seeds
         for key, (datasets, jitter) in jobs.items():
-            p, name = d / "policies" / _seeded(key, seed), key + (f" seed{seed}" if seed else "")
-            with clock.stage(f"{task_name}: train {name}", *lab.policy_state(p)):
-                path = _try(errors, name, lambda: lab.train_policy(datasets, p, steps, budget_s, cfg.image_size,
-                                                                   cfg.device, jitter, cfg.threads, seed))
-            if path is not None:
-                out.setdefault(key, []).append((seed, path))
+            p = d / "policies" / _seeded(key, seed)
+            todo.append((key, seed, p, (datasets, p, steps, budget_s, cfg.image_size, jitter, seed)))
+    state = [lab.policy_state(p) for _, _, p, _ in todo]  # (finished, seconds trained) before this run
+    group, workers = f"{task_name}: train policies", n_workers(cfg.train_workers, len(todo))
+    # A resumed group also counts its policies' earlier seconds, shared by the processes that trained them.
+    with clock.stage(group, all(done for done, _ in state), sum(s for _, s in state) / workers):
+        results = lab.train_many([job for *_, job in todo], cfg.device, workers, cfg.threads)
+    out: dict = {}
+    for (key, seed, p, _), (done, _), r in zip(todo, state, results):
+        name = key + (f" seed{seed}" if seed else "")
+        if isinstance(r, Exception):
+            errors[name] = f"{type(r).__name__}: {r}"
+            continue
+        clock.record_within(f"{task_name}: train {name}", lab.policy_state(p)[1], done, group)
+        out.setdefault(key, []).append((seed, r))
     return out
 
 

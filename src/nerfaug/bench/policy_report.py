@@ -66,10 +66,15 @@ def _s(timings: dict, key: str) -> str:
 
 
 def _sum(timings: dict, prefix: str, exact: bool = False) -> str:
-    """Seconds of the stages named `prefix...` (exact: `prefix` itself and its `prefix seedK` policies), summed."""
-    rs = [r for k, r in timings.items()
-          if k.startswith(prefix) and (not exact or k == prefix or k.startswith(prefix + " seed"))]
+    """Seconds of the stages named `prefix...` (exact: `prefix` itself and its `prefix seedK` policies), summed;
+    a prefix sum leaves out the jobs timed `within` a stage that ran them alongside others (that stage counts)."""
+    rs = [r for k, r in timings.items() if k.startswith(prefix) and
+          ((k == prefix or k.startswith(prefix + " seed")) if exact else "within" not in r)]
     return f"{sum(r['seconds'] for r in rs):.1f}{'*' if all(r.get('cached') for r in rs) else ''}" if rs else "-"
+
+
+def _flags(row: dict) -> str:
+    return ", ".join((["cached"] if row.get("cached") else []) + ([f"within {row['within']}"] if "within" in row else []))
 
 
 def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
@@ -77,22 +82,23 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     for t in (t for t in res["tasks"] if "error" not in t):
         n, o0 = t["task"], t["original"]
         t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), _s(tm, f"NeRF {o0}"), _s(tm, f"{n}: erase"),
-                   _sum(tm, f"{n}: train default", True), _sum(tm, f"{n}: train colour", True), _sum(tm, f"{n}: eval"),
+                   _sum(tm, f"{n}: train default", True), _sum(tm, f"{n}: train colour", True),
+                   _s(tm, f"{n}: train policies"), _sum(tm, f"{n}: eval"),
                    _sum(tm, f"{n}: ")])
         for o in t["novel"]:
             t2.append([n, o, _s(tm, f"capture {o}"), _s(tm, f"NeRF {o}"), _s(tm, f"{n}: augment {o}"),
                        _s(tm, f"{n}: paste2d {o}"), _s(tm, f"{n}: record oracle {o}"),
                        *(_sum(tm, f"{n}: train {m}/{o}", True) for m in PER_NOVEL)])
-    total = sum(r["seconds"] for r in tm.values())
+    total = sum(r["seconds"] for r in tm.values() if "within" not in r)
     return {
         "Time per task, the layout of the paper's Table 3 (seconds on this machine; * = cached this run)": (
             ["task", "demos", "record demos", "NeRF original", "erase", "train Default", "train Colour",
-             "all evaluations", "task total (w/o shared objects)"], t3),
+             f"train all policies ({res['config'].get('train_workers', 1)} at once, wall)", "all evaluations", "task total (w/o shared objects)"], t3),
         "Time per novel object, the layout of the paper's Table 2 (seconds; * = cached this run)": (
             ["task", "novel", "capture", "NeRF", "augment (render + composite)", "2D paste", "Oracle demos",
              "train NeRF-Aug", "train 2D paste", "train Oracle"], t2),
         f"All stages: {total:.0f} s as first computed; this run {res['wall_s_this_run']:.0f} s wall": (
-            ["stage", "seconds", ""], [[k, v["seconds"], "cached" if v.get("cached") else ""] for k, v in tm.items()]),
+            ["stage", "seconds", ""], [[k, v["seconds"], _flags(v)] for k, v in tm.items()]),
     }
 
 

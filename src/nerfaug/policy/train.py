@@ -102,6 +102,11 @@ def resolve_precision(precision: str, device: str) -> str:
     return precision
 
 
+def adamw(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
+    # fused: one kernel over all parameters instead of a dozen ops per tensor (~5% of a step on 2 cores)
+    return torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+
+
 def lr_factor(step: int, steps: int, warmup: int) -> float:
     """Multiplier of the peak learning rate at `step` (0-based): linear warm-up, cosine to 0.01."""
     if step < warmup:
@@ -135,7 +140,7 @@ def fit(model: BCPolicy, cache: FrameCache, cfg: TrainConfig, start_step: int = 
     """Optimise `model` on windows of `cache` from start_step to cfg.steps (or the time budget, of which
     `spent_s` seconds went to earlier runs of a resumed training)."""
     if optimizer is None:
-        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        optimizer = adamw(model, cfg)
     if rng is None:
         rng = torch.Generator().manual_seed(cfg.seed)
     model.train()
@@ -185,7 +190,7 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Path:
         spec = PolicySpec(cache.cameras, int(cache.actions.shape[1]),
                           ActionNormalizer.fit(cache.actions.cpu().numpy()), tasks)
         model = BCPolicy(cfg.policy, spec).to(cfg.device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = adamw(model, cfg)
     rng = torch.Generator().manual_seed(cfg.seed)
     start = ckpt.load_train_state(cfg.output, optimizer, rng) if cfg.resume else 0
     spent = _seconds(old_prov)

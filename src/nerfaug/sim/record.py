@@ -9,7 +9,10 @@ keep the simulator's ground truth for evaluation: `T_world_obj` (the swap object
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
+from collections import deque
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -17,6 +20,7 @@ import numpy as np
 import tyro
 
 from nerfaug.geometry.camera import Intrinsics, d455_intrinsics
+from nerfaug.workers import n_workers, spawn_pool
 
 
 @dataclasses.dataclass
@@ -49,6 +53,9 @@ class RecordConfig:
     """Give up after episodes * this many seeds if the expert keeps failing."""
     overwrite: bool = False
     """Replace an existing dataset at `out` whose settings differ."""
+    workers: int = 0
+    """Episodes recorded at once in spawned processes (0: one per CPU core; 1: in this process). An episode
+    depends on its seed alone, so the dataset is the same; the last up to workers-1 episodes run ahead in vain."""
 
     def __post_init__(self) -> None:
         from nerfaug.sim.env import EVAL_SEED_START
@@ -74,6 +81,8 @@ class RecordConfig:
             raise ValueError(f"image size {self.width}x{self.height} must be within 16..1024 pixels")
         if self.max_attempts_factor < 1:
             raise ValueError("--max-attempts-factor must be >= 1")
+        if self.workers < 0:
+            raise ValueError(f"--workers must be >= 0 (0 = one per core), got {self.workers}")
 
 
 def camera_intrinsics(cameras, width: int, height: int) -> dict[str, Intrinsics]:
@@ -142,15 +151,54 @@ def record_episode(env, seed: int):
     )
 
 
+_ENV = None  # a worker process's own LabEnv
+
+
+def _make_env(cfg: RecordConfig):
+    from nerfaug.sim.env import LabEnv
+
+    return LabEnv(cfg.task, cfg.object or None, camera_intrinsics(cfg.cameras, cfg.width, cfg.height),
+                  cfg.control_hz, "record", cfg.object_scale)
+
+
+def _init_worker(cfg: RecordConfig) -> None:
+    global _ENV
+    _ENV = _make_env(cfg)
+
+
+def _record_seed(seed: int):
+    return record_episode(_ENV, seed)
+
+
+@contextmanager
+def _episodes(cfg: RecordConfig, env, seed: int, workers: int):
+    """An iterator of the episodes of seeds seed, seed+1, ... in order; with workers > 1, recorded that many
+    at once in spawned processes."""
+    if workers <= 1:
+        yield (record_episode(env, s) for s in itertools.count(seed))
+        return
+    with spawn_pool(workers, _init_worker, (cfg,)) as pool:
+        ahead = deque(pool.submit(_record_seed, s) for s in range(seed, seed + workers))
+
+        def ordered():
+            for s in itertools.count(seed + workers):
+                ep = ahead.popleft().result()
+                ahead.append(pool.submit(_record_seed, s))
+                yield ep
+        try:
+            yield ordered()
+        finally:
+            for f in ahead:
+                f.cancel()
+
+
 def record(cfg: RecordConfig) -> dict:
     """Record `cfg.episodes` expert demos; prints a progress bar; returns a summary dict."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from nerfaug.data.episodes import DatasetReader, DatasetWriter
-    from nerfaug.sim.env import LabEnv
 
-    env = LabEnv(cfg.task, cfg.object or None, camera_intrinsics(cfg.cameras, cfg.width, cfg.height),
-                 cfg.control_hz, "record", cfg.object_scale)
+    env = _make_env(cfg)
     writer = DatasetWriter(cfg.out, dataset_meta(env, cfg.control_hz), overwrite=cfg.overwrite)
     have = writer.indices
     seed = cfg.seed
@@ -161,10 +209,11 @@ def record(cfg: RecordConfig) -> dict:
     max_attempts = int(np.ceil(cfg.episodes * cfg.max_attempts_factor))
     cols = (TextColumn("[bold]record[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
             TextColumn("seed {task.fields[seed]}  fails {task.fields[fails]}"), TimeRemainingColumn())
-    with env, Progress(*cols) as bar:
+    workers = n_workers(cfg.workers, cfg.episodes - n_ok)
+    with env, Progress(*cols) as bar, _episodes(cfg, env, seed, workers) as episodes:
         job = bar.add_task(f"{cfg.task}/{env.obj_name}", total=cfg.episodes, completed=n_ok, seed=seed, fails=0)
         while n_ok < cfg.episodes and attempts < max_attempts:
-            ep = record_episode(env, seed)
+            ep = next(episodes)
             attempts += 1
             steps += ep.num_steps
             if ep.success or cfg.keep_failures:
