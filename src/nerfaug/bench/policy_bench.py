@@ -84,8 +84,8 @@ class PolicyBenchConfig:
     """Policies per row, trained with seeds 0..K-1; each cell pools their trials (K x --trials). Raising it
     later reuses the policies and evaluations already made (K times the policy time)."""
     policy_budget_s: float = 300.0
-    """Wall-clock cap per policy's training, per --policy-steps (0 = none): a safety net, not a schedule. Two at
-    once (--train-workers 2) a 1,500-step policy took ~100-240 s on 2 busy cores."""
+    """Wall-clock cap per policy's training, per --policy-steps (0 = none): a safety net, not a schedule (trained
+    two at once, a policy's steps take ~1.5x as long as alone)."""
     image_size: int = 64
     """Policy input side in pixels (frames are recorded at 128x128 and downscaled)."""
     color_jitter: float = 0.3
