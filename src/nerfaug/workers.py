@@ -20,11 +20,12 @@ def n_workers(requested: int, jobs: int) -> int:
 
 
 @contextmanager
-def spawn_pool(workers: int, initializer=None, initargs: tuple = ()):
-    """A ProcessPoolExecutor of `workers` spawned processes with OMP_WAIT_POLICY=PASSIVE; the parent's own OpenMP
-    (already started) is left as it is."""
+def spawn_pool(workers: int, initializer=None, initargs: tuple = (), passive: bool = True):
+    """A ProcessPoolExecutor of `workers` spawned processes, with OMP_WAIT_POLICY=PASSIVE unless `passive` is
+    False (children that run one thread each, or take turns); the parent's own OpenMP (started) is left as it is."""
     old = os.environ.get("OMP_WAIT_POLICY")
-    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"  # read by each child's OpenMP when it starts
+    if passive:
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"  # read by each child's OpenMP when it starts
     try:
         with ProcessPoolExecutor(workers, get_context("spawn"), initializer, initargs) as pool:
             yield pool

@@ -2,6 +2,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from nerfaug.policy import PolicyConfig, TrainConfig, load_policy, read_config, train
 from nerfaug.policy.train import lr_factor, native_bf16, resolve_precision
@@ -48,3 +49,14 @@ def test_precision_resolves_and_is_recorded(tmp_path, make_episodes, make_datase
                       batch_size=2, log_every=0, precision="bf16"), log=lambda s: None)
     prov = read_config(tmp_path / "pol")["provenance"]
     assert prov["precision"] == "bf16" and np.isfinite(prov["final_loss"])
+
+
+def test_the_threads_follow_what_threads_now_says_every_50_steps(tmp_path, make_episodes, make_dataset):
+    data, asked, before = make_dataset(tmp_path / "d", make_episodes(2, 6, 32)), [], torch.get_num_threads()
+    try:
+        train(TrainConfig(datasets=(data,), output=tmp_path / "pol", policy=PolicyConfig(**SMALL), steps=120,
+                          batch_size=2, log_every=0, threads=2), log=lambda s: None,
+              threads_now=lambda: asked.append(1) or 1)  # e.g. another training started beside this one
+        assert len(asked) >= 2 and torch.get_num_threads() == 1  # asked at steps 50 and 100
+    finally:
+        torch.set_num_threads(before)

@@ -158,14 +158,16 @@ def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasp
 
 
 def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, image_size: int, device: str = "cpu",
-                 color_jitter: float = 0.0, threads: int = 0, seed: int = 0) -> Path:
+                 color_jitter: float = 0.0, threads: int = 0, seed: int = 0, threads_now=None) -> Path:
+    """`threads_now`: called every 50 steps for the threads to use from then on (see train_many)."""
     from nerfaug.policy.config import PolicyConfig
     from nerfaug.policy.train import TrainConfig, train
 
     if not policy_done(out):  # a checkpoint saved mid-training (save_every) is resumed, not taken as done
         train(TrainConfig(datasets=tuple(datasets), output=out, steps=steps, time_budget_s=budget_s, device=device,
                           threads=threads, seed=seed, log_every=0, resume=(out / "config.json").is_file(),
-                          policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)))
+                          policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)),
+              threads_now=threads_now)
     return out
 
 
@@ -203,30 +205,59 @@ def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "c
     """evaluate_policy for each (policy, task, object, trials, out_json), `workers` at a time in spawned processes
     (a trial is single-threaded MuJoCo rendering plus a small policy: two processes use two cores). Returns each
     job's result, or the exception it raised, in order; finished JSON files are not rerun."""
-    return run_many(_eval_job, jobs, (device,), workers, threads)
+    workers, total = _split(workers, len(jobs), threads)
+    return run_many(_eval_job, [(*j, device, max(1, total // workers)) for j in jobs], workers)
 
 
 def train_many(jobs: list[tuple], device: str = "cpu", workers: int = 2, threads: int = 0) -> list[Path | Exception]:
-    """train_policy for each (datasets, out, steps, budget_s, image_size) + (color_jitter, seed), `workers` at a
-    time in spawned processes. Small convs scale poorly over threads: on 2 cores two 1-thread trainings make 1.3x
-    the steps of one 2-thread training (docs/benchmarks/policy_bench.md). Finished policies are not retrained."""
-    args = [(*j[:5], device, *j[5:]) for j in jobs]
-    return run_many(_train_job, args, (), workers, threads)
+    """train_policy for each (datasets, out, steps, budget_s, image_size, color_jitter, seed), `workers` at a time
+    in spawned processes. Small convs scale poorly over threads: on 2 cores two 1-thread trainings make 1.3x the
+    steps of one 2-thread training. The threads are split between the trainings running at that moment (checked
+    every 50 steps), so the last one gets them all. Finished policies are not retrained."""
+    from multiprocessing import get_context
+
+    workers, total = _split(workers, len(jobs), threads)
+    args = [(*j[:5], device, *j[5:], total) for j in jobs]
+    # OpenMP's default spin, not passive waits: one thread each never waits, and the last training, alone on two
+    # threads, is faster spinning (three 300-step policies two at once: the third 1.3-1.4x faster than on one thread)
+    return run_many(_train_job, args, workers, _share_threads, (get_context("spawn").Value("i", 0),), passive=False)
 
 
-def _train_job(datasets, out, steps, budget_s, image_size, device, color_jitter, seed, threads) -> Path:
-    return train_policy(datasets, out, steps, budget_s, image_size, device, color_jitter, threads, seed)
+_RUNNING = None  # in a train_many process: how many of its trainings run now (a shared counter)
 
 
-def run_many(fn, jobs: list[tuple], extra: tuple, workers: int, threads: int) -> list:
-    """fn(*job, *extra, threads_per_worker) per job, `workers` at a time in spawned processes (1: in this one);
-    each job's result or the exception it raised, in order."""
+def _share_threads(running) -> None:
+    global _RUNNING
+    _RUNNING = running
+
+
+def _train_job(datasets, out, steps, budget_s, image_size, device, color_jitter, seed, total) -> Path:
+    if _RUNNING is None:
+        return train_policy(datasets, out, steps, budget_s, image_size, device, color_jitter, total, seed)
+    with _RUNNING.get_lock():
+        _RUNNING.value += 1
+
+    def share() -> int:
+        return max(1, total // max(1, _RUNNING.value))
+
+    try:
+        return train_policy(datasets, out, steps, budget_s, image_size, device, color_jitter, share(), seed, share)
+    finally:
+        with _RUNNING.get_lock():
+            _RUNNING.value -= 1
+
+
+def _split(workers: int, jobs: int, threads: int) -> tuple[int, int]:
+    """(processes, threads over all of them) for `jobs` jobs: 0 workers / threads = one per core."""
+    cores = os.cpu_count() or 1
+    return min(workers or cores, max(jobs, 1)), threads or cores
+
+
+def run_many(fn, args: list[tuple], workers: int, initializer=None, initargs: tuple = (), passive: bool = True) -> list:
+    """fn(*a) for each a, `workers` at a time in spawned processes (1: in this one, no initializer); each job's
+    result or the exception it raised, in order. `passive`: see nerfaug.workers.spawn_pool."""
     from nerfaug.workers import spawn_pool
 
-    cores = os.cpu_count() or 1
-    workers = min(workers or cores, max(len(jobs), 1))
-    per = max(1, (threads or cores) // workers)
-    args = [(*j, *extra, per) for j in jobs]
     if workers <= 1:
         out = []
         for a in args:
@@ -235,7 +266,7 @@ def run_many(fn, jobs: list[tuple], extra: tuple, workers: int, threads: int) ->
             except Exception as e:  # noqa: BLE001 - the caller reports it per job
                 out.append(e)
         return out
-    with spawn_pool(workers) as pool:
+    with spawn_pool(workers, initializer, initargs, passive) as pool:
         futures = [pool.submit(fn, *a) for a in args]
         return [f.exception() or f.result() for f in futures]
 
