@@ -218,8 +218,9 @@ def train_many(jobs: list[tuple], device: str = "cpu", workers: int = 2, threads
 
     workers, total = _split(workers, len(jobs), threads)
     args = [(*j[:5], device, *j[5:], total) for j in jobs]
-    # OpenMP's default spin, not passive waits: one thread each never waits, and the last training, alone on two
-    # threads, is faster spinning (three 300-step policies two at once: the third 1.3-1.4x faster than on one thread)
+    # OpenMP's default spin, not passive waits (nerfaug.workers: alone, spinning is faster): one thread each never
+    # waits, and the last training runs alone on two threads (three 300-step policies two at once: the third
+    # 1.3-1.4x faster than on one thread)
     return run_many(_train_job, args, workers, _share_threads, (get_context("spawn").Value("i", 0),), passive=False)
 
 
