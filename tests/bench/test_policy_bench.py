@@ -28,6 +28,8 @@ def test_config_errors_say_what_to_fix():
         pb.PolicyBenchConfig(trials=0)
     with pytest.raises(ValueError, match="--policy-seeds is 0, need >= 1"):
         pb.PolicyBenchConfig(policy_seeds=0)
+    with pytest.raises(ValueError, match="--train-workers is -1, need >= 0"):
+        pb.PolicyBenchConfig(train_workers=-1)
     with pytest.raises(ValueError, match="--color-jitter"):
         pb.PolicyBenchConfig(color_jitter=0.0)
     with pytest.raises(ValueError, match="unknown object 'unobtainium'"):
