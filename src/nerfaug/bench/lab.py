@@ -15,6 +15,7 @@ from pathlib import Path
 
 from nerfaug.augment.trajectory import GraspConfig
 from nerfaug.data.atomic import write_json_atomic
+from nerfaug.workers import n_workers
 
 
 class StageClock:
@@ -205,7 +206,7 @@ def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "c
     """evaluate_policy for each (policy, task, object, trials, out_json), `workers` at a time in spawned processes
     (a trial is single-threaded MuJoCo rendering plus a small policy: two processes use two cores). Returns each
     job's result, or the exception it raised, in order; finished JSON files are not rerun."""
-    workers, total = _split(workers, len(jobs), threads)
+    workers, total = n_workers(workers, len(jobs)), threads or os.cpu_count() or 1
     return run_many(_eval_job, [(*j, device, max(1, total // workers)) for j in jobs], workers)
 
 
@@ -216,7 +217,7 @@ def train_many(jobs: list[tuple], device: str = "cpu", workers: int = 2, threads
     every 50 steps), so the last one gets them all. Finished policies are not retrained."""
     from multiprocessing import get_context
 
-    workers, total = _split(workers, len(jobs), threads)
+    workers, total = n_workers(workers, len(jobs)), threads or os.cpu_count() or 1
     args = [(*j[:5], device, *j[5:], total) for j in jobs]
     # OpenMP's default spin, not passive waits (nerfaug.workers: alone, spinning is faster): one thread each never
     # waits, and the last training runs alone on two threads (three 300-step policies two at once: the third
@@ -246,12 +247,6 @@ def _train_job(datasets, out, steps, budget_s, image_size, device, color_jitter,
     finally:
         with _RUNNING.get_lock():
             _RUNNING.value -= 1
-
-
-def _split(workers: int, jobs: int, threads: int) -> tuple[int, int]:
-    """(processes, threads over all of them) for `jobs` jobs: 0 workers / threads = one per core."""
-    cores = os.cpu_count() or 1
-    return min(workers or cores, max(jobs, 1)), threads or cores
 
 
 def run_many(fn, args: list[tuple], workers: int, initializer=None, initargs: tuple = (), passive: bool = True) -> list:
