@@ -20,6 +20,7 @@ from nerfaug.sim.tasks import LIFT_HEIGHT_M
 
 FAST_M, SLOW_M, ROT_RAD = 0.025, 0.01, 0.12  # per control step at 10 Hz: 25 cm/s, 10 cm/s, 1.2 rad/s
 MAX_GRASP_WIDTH_M = 0.078
+ROUND_MAX_RATIO = 1.15  # round slices measured 1.01-1.08 widest/narrowest (pear, can, bottles, lid); boxes >= 1.4
 
 
 @dataclasses.dataclass
@@ -35,7 +36,9 @@ def plan_grasp(obj: SimObject, T_world_obj: np.ndarray, yaw_ref: float = 0.0) ->
 
     Height: `obj.grasp_z` or 45% of the height (kept so the fingertips clear the support and the pads cover
     the top). Closing axis: the narrower horizontal extent of the collision slice at that height; the
-    gripper yaw closest to `yaw_ref` is used (the wrist camera stays on the same side).
+    gripper yaw closest to `yaw_ref` is used (the wrist camera stays on the same side). A slice that is round
+    (`is_round`: the pear, a can, a bottle) is grasped at `yaw_ref` itself: any closing axis fits it, and one taken
+    from its axes would turn the wrist with the object's random rest yaw, which the wrist view cannot see.
     """
     h = float(obj.bounds_max[2])
     zg = obj.grasp_z if obj.grasp_z is not None else float(np.clip(0.45 * h, FINGERTIP_Z + 0.006, max(h - 0.012, FINGERTIP_Z + 0.006)))
@@ -46,16 +49,28 @@ def plan_grasp(obj: SimObject, T_world_obj: np.ndarray, yaw_ref: float = 0.0) ->
     lo, hi = sl[:, :2].min(0), sl[:, :2].max(0)
     ext = hi - lo
     axis = int(np.argmin(ext))
+    d = T_world_obj[:3, :3] @ np.eye(3)[axis]
+    yaw = math.atan2(-d[0], d[1])
+    yaw = (yaw - yaw_ref + math.pi / 2) % math.pi - math.pi / 2 + yaw_ref  # closing axis is symmetric
     width = float(ext[axis])
+    if is_round(sl[:, :2]):
+        yaw = yaw_ref
+        u = T_world_obj[:3, :3].T @ top_down_R(yaw)[:, 1]  # the closing axis in the object frame
+        width = float(np.ptp(sl[:, :2] @ u[:2]))
     if width > MAX_GRASP_WIDTH_M:
         raise ValueError(f"object {obj.name!r} is {width * 100:.1f} cm wide at its grasp height {zg * 100:.1f} cm; "
                          f"the gripper opens {MAX_OPENING_M * 100:.1f} cm: choose a narrower object")
     centre = np.array([*(0.5 * (lo + hi)), zg, 1.0])
     p = (T_world_obj @ centre)[:3]
-    d = T_world_obj[:3, :3] @ np.eye(3)[axis]
-    yaw = math.atan2(-d[0], d[1])
-    yaw = (yaw - yaw_ref + math.pi / 2) % math.pi - math.pi / 2 + yaw_ref  # closing axis is symmetric
     return make_T(top_down_R(yaw), p), width
+
+
+def is_round(xy: np.ndarray, max_ratio: float = ROUND_MAX_RATIO) -> bool:
+    """Whether points [N, 2] span about the same width in every horizontal direction (1 deg steps)."""
+    a = np.deg2rad(np.arange(0.0, 180.0, 1.0))
+    proj = xy @ np.stack([np.cos(a), np.sin(a)])
+    w = proj.max(0) - proj.min(0)
+    return bool(w.max() <= max_ratio * w.min())
 
 
 def surface_z(env, x: float, y: float, exclude_body: str | None) -> float:
