@@ -102,7 +102,7 @@ def dataset_meta(env, fps: float):
             cams.append(CameraSpec(name, intr, "static", T_world_cam=T_WORLD_STATIC_CAM))
     o, t = env.swap_object, env.task
     extra = {"sim": {
-        "task_description": t.description, "object_description": o.description, "object_source": o.source,
+        "task_description": t.description, "object_description": o.description, "object_source": portable_source(o.source),
         "swap_role": t.swap_role, "original_object": t.original, "novel_objects": list(t.novel),
         "object_bounds_min": o.bounds_min.tolist(), "object_bounds_max": o.bounds_max.tolist(),
         "physics_dt": float(env.model.opt.timestep), "eval_seed_start": EVAL_SEED_START,
@@ -113,6 +113,13 @@ def dataset_meta(env, fps: float):
                    "gripper_cmd": "[T] commanded closing in [0,1]", "sim_qpos": "[T,nq] MuJoCo qpos",
                    "sim_mocap": "[T,nmocap,7] mocap pos+quat_wxyz"}}}
     return DatasetMeta(t.name, env.obj_name, fps, SUPPORT_Z, cams, ACTION_SPACE, extra)
+
+
+def portable_source(path: str) -> str:
+    """An asset path from its package on (what follows site-packages/): the meta of a dataset must not name the
+    virtualenv that recorded it, or another checkout could not resume or reuse it."""
+    i = path.find("site-packages/")
+    return path[i + len("site-packages/"):] if i >= 0 else path
 
 
 def mocap_body_names(model) -> list[str]:
