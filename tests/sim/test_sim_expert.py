@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from nerfaug.sim.env import EVAL_SEED_START, LabEnv, check_seed
-from nerfaug.geometry.se3 import make_T
 from nerfaug.sim.expert import is_round, plan_grasp, run_expert
 from nerfaug.sim.gripper import top_down_R
 from nerfaug.sim.objects import get_object
+from nerfaug.sim.tasks import T_xy_yaw
 
 
 @pytest.mark.parametrize("task,obj,seeds", [("lift_up_high", None, (0, 1)), ("serve_on_plate", None, (0,)),
@@ -25,20 +25,15 @@ def test_grasp_closes_across_the_narrow_side():
     np.testing.assert_allclose(T[:3, 2], [0, 0, -1], atol=1e-9)  # approaching from above
 
 
-def _rot_z(yaw):
-    c, s = np.cos(yaw), np.sin(yaw)
-    return make_T(np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), np.zeros(3))
-
-
 @pytest.mark.parametrize("yaw", [0.3, 1.2, -2.0])
 def test_round_objects_are_grasped_without_turning_the_wrist(yaw):
     # the pear's and the can's closing axes would follow their rest yaw; any axis fits a round slice
     for name in ("pear", "red_alphabet_soup"):
-        T, width = plan_grasp(get_object(name), _rot_z(yaw))
+        T, width = plan_grasp(get_object(name), T_xy_yaw(0.0, 0.0, yaw))
         np.testing.assert_allclose(T[:3, :3], top_down_R(0.0), atol=1e-9)
         assert 0.055 < width < 0.066
-    T, _ = plan_grasp(get_object("butter"), _rot_z(yaw))  # a box still turns to close across its 2 cm side
-    np.testing.assert_allclose(abs(T[:3, 1] @ _rot_z(yaw)[:3, 1]), 1.0, atol=1e-9)
+    T, _ = plan_grasp(get_object("butter"), T_xy_yaw(0.0, 0.0, yaw))  # a box still turns to close across its 2 cm side
+    np.testing.assert_allclose(abs(T[:3, 1] @ T_xy_yaw(0.0, 0.0, yaw)[:3, 1]), 1.0, atol=1e-9)
 
 
 def test_is_round():
