@@ -137,3 +137,17 @@ def test_resume_on_other_data_and_incompatible_data_are_errors(tmp_path, make_ep
         check_compatible(policy.spec, cache_from_episodes(wide, ["wrist", "front"], 32), "dataset c")
     with pytest.raises(ValueError, match="lacks cameras"):
         policy.select_action({"wrist": np.zeros((32, 32, 3), np.uint8)})
+
+
+def test_a_checkpoint_from_before_obs_skip_loads_without_it(tmp_path):
+    model = _model()
+    save_checkpoint(tmp_path / "p", model, 1, {})
+    path = tmp_path / "p" / "config.json"
+    cfg = json.loads(path.read_text())
+    assert cfg["policy"]["obs_skip"] is True  # the default now
+    del cfg["policy"]["obs_skip"]  # as written before the option existed
+    path.write_text(json.dumps(cfg))
+    old = load_policy(tmp_path / "p")
+    assert old.config.obs_skip is False
+    frames = np.random.default_rng(0).integers(0, 256, (3, 32, 32, 3), dtype=np.uint8)
+    assert not np.allclose(_rollout(old, frames), _rollout(model.eval(), frames))  # the option changes the output

@@ -126,3 +126,20 @@ def test_proprio_select_action_reads_the_gripper_state_from_obs():
     spec = PolicySpec(["wrist"], 7, ActionNormalizer(np.zeros(7), np.ones(7)))
     with pytest.raises(ValueError, match="needs spec.proprio_normalizer over 2 gripper-state columns, got None"):
         BCPolicy(PolicyConfig(**SMALL, proprio="height"), spec)
+
+
+def test_obs_skip_adds_the_steps_camera_tokens_to_the_head_input():
+    policy = _policy(("wrist", "front"), obs_skip=True).eval()
+    seen = {}
+    policy.trunk.register_forward_hook(lambda m, args, kwargs, out: seen.update(x=args[0], out=out), with_kwargs=True)
+    obs = _batch(2, 2)["obs"]
+    pred = policy.predict(obs)
+    n, d = policy.tokens_per_step, SMALL["d_model"]
+    tokens, out = seen["x"].reshape(2, 2, n, d), seen["out"].reshape(2, 2, n, d)
+    ref = policy.head(out[:, :, -1] + tokens[:, :, 0] + tokens[:, :, 1]).reshape(pred.shape)
+    torch.testing.assert_close(pred, ref)
+    changed = obs.clone()
+    changed[:, 1] = 255 - changed[:, 1]
+    torch.testing.assert_close(policy.predict(changed)[:, 0], pred[:, 0])  # still causal over history
+    plain = _policy(("wrist", "front"), obs_skip=False).eval()
+    assert not torch.allclose(plain.predict(obs), pred)  # the same weights without the skip differ

@@ -43,6 +43,11 @@ class PolicyConfig:
     """Dropout in the transformer trunk."""
     head_hidden: int = 256
     """Hidden width of the action-chunk MLP head."""
+    obs_skip: bool = True
+    """Add each step's camera tokens to its action token's trunk output before the head: a direct path from the
+    encoder to the actions for fine image positions (a small object's pixel offset), which the attention alone
+    passed on only after long training, or not at all (serve_on_plate, docs/benchmarks/policy_cook_bench.md).
+    Checkpoints saved before this option load with it off."""
     proprio: Literal["none", "height", "position"] = "none"
     """Gripper state as one more token per step: none (images only, as the paper), height (the TCP's z and the
     opening) or position (x, y, z and the opening), in metres, normalised by the training data's statistics."""
@@ -96,4 +101,8 @@ class PolicyConfig:
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"PolicyConfig: unknown keys {unknown} (checkpoint from a newer nerfaug?)")
-        return PolicyConfig(**d)
+        return PolicyConfig(**{**LEGACY, **d})
+
+
+LEGACY = {"obs_skip": False}
+"""Values of options a checkpoint's config predates (what those checkpoints were trained with)."""

@@ -150,6 +150,8 @@ class BCPolicy(nn.Module):
         n = self.tokens_per_step
         out = self.trunk(tokens.reshape(B, h * n, d), mask=self.attn_mask)
         out = out.reshape(B, h, n, d)[:, :, -1]  # action tokens [B, h, d]
+        if cfg.obs_skip:
+            out = out + tokens[:, :, :N].sum(dim=2)
         return self.head(out).reshape(B, h, cfg.chunk, self.spec.action_dim)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
