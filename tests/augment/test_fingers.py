@@ -1,9 +1,13 @@
 """The novel object's grasp width, the fingers' opening over time, and the layer swap, by hand."""
 
+import types
+
 import numpy as np
 import torch
 
-from nerfaug.augment.fingers import SURFACE_TAU, moved, novel_opening, pad_contact_width_m, refit
+from nerfaug.augment.fingers import (SURFACE_TAU, moved, novel_opening, pad_contact_width_m, points_width_m, refit,
+                                    solid_points, square_to_pads)
+from nerfaug.augment.render import RenderOptions, _square_to_pads
 from nerfaug.geometry.pose_chain import GraspEvent
 from nerfaug.geometry.se3 import make_T, rot_z
 
@@ -15,6 +19,10 @@ class _BoxModel:
 
     def __init__(self, half, sigma=1e5):
         self.half, self.sigma = torch.tensor(half), sigma
+
+    @property
+    def bbox(self):
+        return -self.half.double().numpy() - 0.005, self.half.double().numpy() + 0.005
 
     def field(self, x):
         inside = (x.abs() <= self.half).all(-1)
@@ -46,6 +54,51 @@ def test_a_pad_stops_where_the_optical_depth_reaches_the_surface_threshold():
 
     assert abs(pad_contact_width_m(_Fin((0.02, 0.01, 0.04)), np.eye(4), 0.011, 0.019, 0.0525, step_m=2.5e-4)
                - 0.025) <= 5e-4
+
+
+class _CylinderModel(_BoxModel):
+    def field(self, x):
+        inside = (x[:, :2].norm(dim=-1) <= self.half[0]) & (x[:, 2].abs() <= self.half[2])
+        return torch.where(inside, self.sigma, 0.0), torch.zeros_like(x)
+
+
+def test_the_point_cloud_width_agrees_with_the_pads_rays():
+    box = _BoxModel((0.015, 0.025, 0.02))
+    points = solid_points(box)
+    for yaw in (0.0, 0.4, np.pi / 2):
+        T_go = make_T(rot_z(yaw), [0.002, 0.0, 0.0])
+        assert abs(points_width_m(points, T_go, 0.011, 0.019) - pad_contact_width_m(box, T_go, 0.011, 0.019, 0.06,
+                                                                                   spacing_m=0.001)) <= 2.5e-3
+    assert points_width_m(points, make_T(np.eye(3), [0.0, 0.0, 0.1]), 0.011, 0.019) is None  # beyond the fingertips
+
+
+def _yaw_deg(T):
+    return float(np.degrees(np.arctan2(T[1, 0], T[0, 0])))
+
+
+def test_square_to_pads_turns_a_box_flush_from_the_grasp_on_and_leaves_a_cylinder():
+    T = 30
+    T_wg = np.repeat(make_T(rot_z(0.3), [0.1, 0.2, 0.05])[None], T, 0)  # the gripper still: only the yaw matters
+    T_wo = T_wg @ make_T(rot_z(np.radians(16.0)), [0.0, 0.0, 0.0])  # held 16 degrees off the pads, as a can's yaw
+    events = [GraspEvent(10, 20, True)]
+    width = lambda model: lambda T_go, p=solid_points(model): points_width_m(p, T_go, 0.011, 0.019)  # noqa: E731
+    butter = _BoxModel((0.04, 0.01, 0.02))  # 8 cm along x, 2 cm along y (across the pads at yaw 0)
+    episode = types.SimpleNamespace(T_world_gripper=T_wg)
+    out = _square_to_pads(butter, episode, T_wo, events, RenderOptions())  # as render_episode calls it
+    np.testing.assert_allclose(out, square_to_pads(T_wo, T_wg, events, width(butter)), atol=1e-12)
+    np.testing.assert_array_equal(out[:10], T_wo[:10])  # resting before the grasp: as the chain has it
+    for t in (10, 19, 25):  # held, and left where released with the same turn
+        assert abs(_yaw_deg(np.linalg.inv(T_wg[t]) @ out[t])) <= 1.5
+        np.testing.assert_allclose(out[t][:3, 3], T_wo[t][:3, 3], atol=1e-12)  # turned about its own vertical axis
+    assert abs(width(butter)(np.linalg.inv(T_wg[10]) @ out[10]) - 0.02) <= 1e-3
+    # a 3 x 5 cm box turns to its nearest flush face, the wider one when that is nearer (as pads would turn it)
+    box = _BoxModel((0.015, 0.025, 0.02))
+    for start, flush in ((20.0, 0.0), (70.0, 90.0)):
+        T_start = T_wg @ make_T(rot_z(np.radians(start)), [0.0, 0.0, 0.0])
+        turned = square_to_pads(T_start, T_wg, events, width(box))[10]
+        assert abs(_yaw_deg(np.linalg.inv(T_wg[10]) @ turned) - flush) <= 1.5
+    np.testing.assert_array_equal(square_to_pads(T_wo, T_wg, events, width(_CylinderModel((0.03, 0.03, 0.04)))), T_wo)
+    np.testing.assert_array_equal(square_to_pads(T_wo, T_wg, [GraspEvent(10, 20, False)], width(butter)), T_wo)
 
 
 def _signal():

@@ -77,6 +77,15 @@ def test_a_run_from_before_the_per_task_overrides_had_none(tmp_path):
         pb._check_settings(pb.PolicyBenchConfig(out=tmp_path))  # the default override would mix step counts
 
 
+def test_a_run_from_before_the_turn_to_the_pads_resumes_only_without_it(tmp_path):
+    cfg = pb.PolicyBenchConfig(out=tmp_path, square_to_pads=False)
+    old = {k: getattr(cfg, k) for k in pb.PRODUCT_FIELDS if k != "square_to_pads"}
+    (tmp_path / "settings.json").write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="other settings.*square_to_pads.*False, True"):
+        pb._check_settings(pb.PolicyBenchConfig(out=tmp_path))  # its augmented demos keep the original's yaw
+    pb._check_settings(cfg)
+
+
 def test_quick_and_object_filters():
     q = pb.PolicyBenchConfig(quick=True)
     assert q.tasks == ("remove_object",) and q.novel_for("remove_object") == ["popcorn"]

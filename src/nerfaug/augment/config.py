@@ -63,6 +63,13 @@ class AugmentConfig:
     """Lift a shorter novel object into the fingers at the grasp (needs the original object's height)."""
     original_height_m: float = 0.0
     """Height of the original object in metres for grasp-height alignment (0: read from the erase cache)."""
+    square_to_pads: bool = False
+    """At each grasp, turn the novel object about its vertical axis to where its width across the pads is least, as
+    closing pads turn a box flush (augment/fingers.py `square_to_pads`); a round object stays as it is. Off: it keeps
+    the original's yaw in the fingers, arbitrary for a round original (a butter box held 10-16 degrees off the pads
+    where the can was). With --gripper-mjcf, cook_with_pot's butter: NeRF-Aug 20/20 with the turn, 18/20 without
+    (docs/benchmarks/policy_fingers_square_bench.md). The lab's ground truth keeps the original's yaw, so `bench
+    augment` runs with it off."""
     finger_depth_bias_m: float = 0.008
     """Added to the erase cache's finger depth (the pads' inner planes) before the depth test: the camera sees the
     pads' faces beyond those planes (8.5 mm on the lab's gripper, tests/segment/test_fingers.py; measured 0 to
@@ -119,6 +126,7 @@ class AugmentConfig:
             rest_where_original_rested=self.rest_where_original_rested,
             align_grasp_height=self.align_grasp_height,
             original_height_m=self.original_height_m or None,
+            square_to_pads=self.square_to_pads,
             finger_depth_bias_m=self.finger_depth_bias_m,
             pad_half_xz_m=tuple(self.pad_half_xz_m),
             gripper_shadow=self.gripper_shadow,

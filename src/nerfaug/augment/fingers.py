@@ -8,7 +8,7 @@ there, when the original's model is known (the pads' give and the model's error 
 itself; reached at the fingers' own speed (the fastest the demo's opening ever changes).
 `refit` swaps the demo's fingers for the rendered ones (`segment.gripper_render`) where the two differ (`moved`):
 the pixels they leave get the background, the pixels they come to get the rendered fingers, which also become the
-occluder (with depth).
+occluder (with depth). `square_to_pads` turns a held box flush to the pads first, as closing pads turn a real one.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from nerfaug.geometry.se3 import inv_T
+from nerfaug.geometry.se3 import inv_T, make_T, rot_z
 
 SURFACE_TAU = 0.3  # optical depth along a pad's ray at which it meets the object (1 - T = 26 %: the surface's onset)
 
@@ -57,6 +57,62 @@ def pad_contact_width_m(model, T_gripper_obj: np.ndarray, pad_half_x_m: float, p
             return None
         faces.append(float((reach_m - travel[hit.float().argmax(-1)[ok]]).max()))  # the face's distance from the TCP
     return faces[0] + faces[1]
+
+
+@torch.no_grad()
+def solid_points(model, step_m: float = 0.001) -> np.ndarray:
+    """Centres [N, 3] (object frame, metres) of the cells of a step_m grid over the model's bbox whose density
+    would stop a pad's ray within the cell (optical depth over step_m >= SURFACE_TAU)."""
+    lo, hi = model.bbox
+    axes = [torch.arange(a + step_m / 2, b, step_m, dtype=torch.float32) for a, b in zip(lo, hi)]
+    x = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).to(model.device)
+    sigma = torch.cat([model.field(x[i:i + (1 << 17)])[0] for i in range(0, len(x), 1 << 17)])
+    return x[sigma * step_m >= SURFACE_TAU].cpu().numpy().astype(np.float64)
+
+
+def points_width_m(points: np.ndarray, T_gripper_obj: np.ndarray, pad_half_x_m: float, pad_half_z_m: float) -> float | None:
+    """The opening at which both pads touch a solid point cloud (object frame): its extent along the closing axis
+    (the gripper's y) over the pads' faces; None when no point lies between them. `pad_contact_width_m` from
+    points, thousands of times faster: what turning the object over 91 yaws at every grasp needs."""
+    p = points @ T_gripper_obj[:3, :3].T + T_gripper_obj[:3, 3]
+    y = p[(np.abs(p[:, 0]) <= pad_half_x_m) & (np.abs(p[:, 2]) <= pad_half_z_m), 1]
+    return float(y.max() - y.min()) if len(y) else None
+
+
+def square_to_pads(T_world_obj: np.ndarray, T_world_gripper: np.ndarray, events, width_fn, max_deg: float = 45.0,
+                   step_deg: float = 1.0, min_gain_m: float = 2e-3) -> np.ndarray:
+    """Turn the object about its own vertical axis at each attached grasp as closing parallel pads turn it: towards
+    the nearest orientation where its width across the pads is least (a box's face flush with a pad; a cylinder's
+    width does not change, so it stays). The chain keeps the original's yaw in the fingers, which for a round
+    original is arbitrary: a box drawn there sits 10-16 degrees off the pads where the real one squares up.
+
+    width_fn (`(T_gripper_obj) -> metres or None`) is read every step_deg within +-max_deg, smoothed over 5 steps
+    (a NeRF's surface is noisy by a cell or so), and descended from 0; the turn applies only when it narrows the
+    width by at least min_gain_m, to every frame from the grasp to the next one (the hold and the rest after it)."""
+    T_wo = np.asarray(T_world_obj, np.float64).copy()
+    grasps = sorted(ev.t_grasp for ev in events if ev.attached)
+    angles = np.radians(np.arange(-max_deg, max_deg + step_deg / 2, step_deg))
+    for k, t0 in enumerate(grasps):
+        T_go = inv_T(T_world_gripper[t0]) @ T_wo[t0]
+        w = np.array([np.inf if (x := width_fn(T_go @ make_T(rot_z(a), np.zeros(3)))) is None else x for a in angles])
+        if not np.isfinite(w[len(w) // 2]):
+            continue
+        w, c = np.convolve(np.pad(w, 2, mode="edge"), np.ones(5) / 5, mode="valid"), len(w) // 2
+        i = min(_downhill(w, c, -1), _downhill(w, c, 1), key=lambda j: (w[j], abs(j - c)))
+        if w[c] - w[i] >= min_gain_m:
+            t1 = grasps[k + 1] if k + 1 < len(grasps) else len(T_wo)
+            T_wo[t0:t1] = T_wo[t0:t1] @ make_T(rot_z(angles[i]), np.zeros(3))
+    return T_wo
+
+
+def _downhill(w: np.ndarray, i: int, step: int) -> int:
+    """Walk w from i by `step` while it does not rise (widths measured on a grid come in steps: ties are plateaus,
+    not minima) -> the index of the least value on the way."""
+    best = i
+    while 0 <= i + step < len(w) and w[i + step] <= w[i]:
+        i += step
+        best = i if w[i] < w[best] else best
+    return best
 
 
 def novel_opening(opening: np.ndarray, events, T_world_gripper: np.ndarray, T_world_obj: np.ndarray,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
@@ -33,6 +34,7 @@ class RenderOptions:
     rest_where_original_rested: bool = True
     align_grasp_height: bool = False
     original_height_m: float | None = None
+    square_to_pads: bool = False
     finger_depth_bias_m: float = 0.008
     pad_half_xz_m: tuple[float, float] = (0.011, 0.019)
     chunk_frames: int = 16
@@ -118,6 +120,8 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
     events = cache_entry.get("grasp_events", [])
     if opts.align_grasp_height and opts.original_height_m:
         T_wo = align_grasp_height(T_wo, episode.T_world_gripper, events, opts.original_height_m, model_info.height_m(model))
+    if opts.square_to_pads:
+        T_wo = _square_to_pads(model, episode, T_wo, events, opts)
     poses = camera_poses(meta, episode.T_world_gripper)
     jit = _jitter_factors(rng, opts.jitter)
     w_new = None if refit is None else _novel_opening(refit, episode, T_wo, events, opts)
@@ -190,6 +194,21 @@ def _render_camera(model, intr, T_oc, noise, T_wc, T_wo, bg_u8, occ_u8, occ_dept
         out[s:e] = (img.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
         mask_out[s:e] = (M.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy()
     return out, mask_out
+
+
+def _square_to_pads(model, episode, T_wo, events, opts) -> np.ndarray:
+    from nerfaug.augment import fingers as Fg
+
+    px, pz = opts.pad_half_xz_m
+    points = _solid_points(model)
+    return Fg.square_to_pads(T_wo, episode.T_world_gripper, events, lambda T_go: Fg.points_width_m(points, T_go, px, pz))
+
+
+@functools.lru_cache(maxsize=2)  # once per model and worker, not per episode
+def _solid_points(model) -> np.ndarray:
+    from nerfaug.augment import fingers as Fg
+
+    return Fg.solid_points(model)
 
 
 def _novel_opening(refit: FingerRefit, episode, T_wo, events, opts) -> np.ndarray:

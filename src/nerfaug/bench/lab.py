@@ -147,13 +147,15 @@ def gripper_mjcf(demos: Path) -> Path:
 
 
 def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasped: bool, device: str = "cpu",
-            workers: int = 0, redraw_fingers: bool = False) -> list[Path]:
-    """redraw_fingers: the fingers closed on the novel object in every camera (augment --gripper-mjcf, the lab's)."""
+            workers: int = 0, redraw_fingers: bool = False, square_to_pads: bool = False) -> list[Path]:
+    """redraw_fingers: the fingers closed on the novel object in every camera (augment --gripper-mjcf, the lab's);
+    square_to_pads: the held novel object turned flush to the pads (augment --square-to-pads)."""
     from nerfaug.augment.config import AugmentConfig
     from nerfaug.augment.pipeline import run_augment
 
     res = run_augment(AugmentConfig(dataset=demos, objects=list(models), erase_cache=cache, out=out,
                                     never_grasped=never_grasped, device=device, workers=workers,
+                                    square_to_pads=square_to_pads,
                                     gripper_mjcf=gripper_mjcf(demos) if redraw_fingers else None))
     return [Path(r["out"]) for r in res]
 

@@ -44,9 +44,10 @@ from nerfaug.workers import n_workers
 ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot", "lift_up_high")
 # The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
 PRODUCT_FIELDS = ("episodes", "cameras", "task_cameras", "views", "nerf_seconds", "nerf_steps", "policy_steps",
-                  "task_policy_steps", "policy_budget_s", "image_size", "color_jitter", "mix", "fast_erase", "seed", "redraw_fingers")
-# What a settings.json written before a field existed made: no per-task overrides, the demo's fingers.
-LEGACY = {"task_cameras": [], "task_policy_steps": [], "redraw_fingers": False}
+                  "task_policy_steps", "policy_budget_s", "image_size", "color_jitter", "mix", "fast_erase", "seed", "redraw_fingers",
+                  "square_to_pads")
+# What a settings.json written before a field existed made: no per-task overrides, the demo's fingers, no turn.
+LEGACY = {"task_cameras": [], "task_policy_steps": [], "redraw_fingers": False, "square_to_pads": False}
 
 
 @dataclasses.dataclass
@@ -99,10 +100,14 @@ class PolicyBenchConfig:
     off saves about a third of all evaluation trials."""
     fast_erase: bool = False
     """Erase with a short background fit (150 steps on every 4th frame) instead of the erase stage's defaults."""
-    redraw_fingers: bool = False
-    """NeRF-Aug's augment draws the fingers closed on the novel object (`augment --gripper-mjcf`
-    with the lab's gripper); off: the demo's fingers, at the original object's width. Off by default: on the demo
-    task it cost NeRF-Aug policies success (docs/benchmarks/augment_fingers_bench.md)."""
+    redraw_fingers: bool = True
+    """NeRF-Aug's augment draws the fingers closed on the novel object (`augment --gripper-mjcf` with the lab's
+    gripper); off: the demo's fingers, at the original object's width. With --square-to-pads, cook_with_pot's butter
+    20/20 and 20/20 (two training seeds) against 10/20 turned alone and 1/20 with neither; lift_up_high's ketchup 39/40
+    against 34/40 (docs/benchmarks/policy_fingers_square_bench.md; the seventh stop's policies had lost by it)."""
+    square_to_pads: bool = True
+    """NeRF-Aug's augment turns the held novel object flush to the pads (`augment --square-to-pads`), as the pads
+    turn a real box; off: it keeps the original's yaw in the fingers (a round original's: arbitrary)."""
     augment_bench_json: Path | None = None
     """Optional OUT/augment_bench.json of `nerfaug bench augment`: its fidelity and time tables join the report."""
     strip_frames: int = 6
@@ -262,7 +267,7 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
         with clock.stage(f"{task.name}: augment {novel}", done):
             out["nerfaug"] = aug if done else _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
                 d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device,
-                redraw_fingers=cfg.redraw_fingers)[0])
+                redraw_fingers=cfg.redraw_fingers, square_to_pads=cfg.square_to_pads)[0])
     if "paste2d" in cfg.rows:
         paste = d / "paste2d" / novel
         _drop_stale(d, "paste2d", "paste2d", novel, models[novel][1])
