@@ -70,6 +70,8 @@ def test_the_point_cloud_width_agrees_with_the_pads_rays():
         assert abs(points_width_m(points, T_go, 0.011, 0.019) - pad_contact_width_m(box, T_go, 0.011, 0.019, 0.06,
                                                                                    spacing_m=0.001)) <= 2.5e-3
     assert points_width_m(points, make_T(np.eye(3), [0.0, 0.0, 0.1]), 0.011, 0.019) is None  # beyond the fingertips
+    big = solid_points(_BoxModel((0.5, 0.5, 0.5)), max_cells=100_000)  # a 1 m object: the grid coarsens, not memory
+    assert 50_000 < len(big) <= 100_000 and abs(big[:, 0].max() - big[:, 0].min() - 1.0) < 0.05
 
 
 def _yaw_deg(T):

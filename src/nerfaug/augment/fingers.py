@@ -60,10 +60,12 @@ def pad_contact_width_m(model, T_gripper_obj: np.ndarray, pad_half_x_m: float, p
 
 
 @torch.no_grad()
-def solid_points(model, step_m: float = 0.001) -> np.ndarray:
+def solid_points(model, step_m: float = 0.001, max_cells: int = 2_000_000) -> np.ndarray:
     """Centres [N, 3] (object frame, metres) of the cells of a step_m grid over the model's bbox whose density
-    would stop a pad's ray within the cell (optical depth over step_m >= SURFACE_TAU)."""
+    would stop a pad's ray within the cell (optical depth over step_m >= SURFACE_TAU). The grid coarsens to at most
+    max_cells (a 1 m object at 1 mm would be 10^9 cells; anything a parallel gripper holds stays at 1 mm)."""
     lo, hi = model.bbox
+    step_m = max(step_m, float(np.prod(np.asarray(hi) - np.asarray(lo)) / max_cells) ** (1 / 3))
     axes = [torch.arange(a + step_m / 2, b, step_m, dtype=torch.float32) for a, b in zip(lo, hi)]
     x = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).to(model.device)
     sigma = torch.cat([model.field(x[i:i + (1 << 17)])[0] for i in range(0, len(x), 1 << 17)])
