@@ -75,7 +75,8 @@ def solid_points(model, step_m: float = 0.001, max_cells: int = 2_000_000) -> np
 def points_width_m(points: np.ndarray, T_gripper_obj: np.ndarray, pad_half_x_m: float, pad_half_z_m: float) -> float | None:
     """The opening at which both pads touch a solid point cloud (object frame): its extent along the closing axis
     (the gripper's y) over the pads' faces; None when no point lies between them. `pad_contact_width_m` from
-    points, thousands of times faster: what turning the object over 91 yaws at every grasp needs."""
+    points: the turn reads 91 yaws a grasp, 0.03-0.1 s an episode on the cook demos, where the pads' rays 2 mm apart
+    took ~20 s (beside a training)."""
     p = points @ T_gripper_obj[:3, :3].T + T_gripper_obj[:3, 3]
     y = p[(np.abs(p[:, 0]) <= pad_half_x_m) & (np.abs(p[:, 2]) <= pad_half_z_m), 1]
     return float(y.max() - y.min()) if len(y) else None
