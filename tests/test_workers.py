@@ -2,7 +2,7 @@
 
 import os
 
-from nerfaug.workers import n_workers
+from nerfaug.workers import n_workers, spawn_pool
 
 
 def test_n_workers_by_hand(monkeypatch):
@@ -12,3 +12,21 @@ def test_n_workers_by_hand(monkeypatch):
     assert n_workers(0, 100) == 8
     monkeypatch.setattr(os, "cpu_count", lambda: None)
     assert n_workers(0, 5) == 1
+
+
+def _child_env() -> tuple:
+    return os.environ.get("LP_NUM_THREADS"), os.environ.get("OMP_WAIT_POLICY")
+
+
+def test_spawn_pool_sets_the_childrens_threads_and_restores_the_parents(monkeypatch):
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    with spawn_pool(1) as pool:
+        assert pool.submit(_child_env).result() == ("0", "PASSIVE")
+    with spawn_pool(1, passive=False) as pool:
+        assert pool.submit(_child_env).result() == ("0", "ACTIVE")
+    assert "LP_NUM_THREADS" not in os.environ and os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+    monkeypatch.setenv("LP_NUM_THREADS", "2")  # the user's choice is kept
+    with spawn_pool(1) as pool:
+        assert pool.submit(_child_env).result() == ("2", "PASSIVE")
+    assert os.environ["LP_NUM_THREADS"] == "2"

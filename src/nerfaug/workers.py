@@ -3,7 +3,10 @@
 Spawned, not forked (MuJoCo's GL contexts and torch's thread pools do not survive a fork), and with OpenMP told
 to sleep instead of spin in the children: alone, a process is fastest with OpenMP's default short spin
 (measured 1.6x faster NeRF training and 2-3x faster rendering on 2 idle cores than with passive waiting), but
-several processes on the same cores lose that and more to each other's spinning threads.
+several processes on the same cores lose that and more to each other's spinning threads. Likewise Mesa's
+llvmpipe rasterises in the children's own thread (LP_NUM_THREADS=0) instead of one helper thread per core: two
+processes rendering the lab's 128x128 wrist camera at once took 27-34 ms a frame each so, 51-53 ms with the helpers
+(the pixels are the same).
 """
 
 from __future__ import annotations
@@ -22,15 +25,19 @@ def n_workers(requested: int, jobs: int) -> int:
 @contextmanager
 def spawn_pool(workers: int, initializer=None, initargs: tuple = (), passive: bool = True):
     """A ProcessPoolExecutor of `workers` spawned processes, with OMP_WAIT_POLICY=PASSIVE unless `passive` is
-    False (children that run one thread each, or take turns); the parent's own OpenMP (started) is left as it is."""
-    old = os.environ.get("OMP_WAIT_POLICY")
+    False (children that run one thread each, or take turns) and LP_NUM_THREADS=0 unless the user set it; the
+    parent's own OpenMP and Mesa (started) are left as they are."""
+    child_env = {"LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "0")}
     if passive:
-        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"  # read by each child's OpenMP when it starts
+        child_env["OMP_WAIT_POLICY"] = "PASSIVE"
+    old = {k: os.environ.get(k) for k in child_env}
+    os.environ.update(child_env)  # read by each child's OpenMP and Mesa when they start
     try:
         with ProcessPoolExecutor(workers, get_context("spawn"), initializer, initargs) as pool:
             yield pool
     finally:
-        if old is None:
-            os.environ.pop("OMP_WAIT_POLICY", None)
-        else:
-            os.environ["OMP_WAIT_POLICY"] = old
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v

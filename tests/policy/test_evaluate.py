@@ -25,14 +25,14 @@ def test_wilson_bad_input():
 class FakeEnv:
     """Succeeds after 3 steps on even seeds, times out after 5 on odd ones; records the actions it gets."""
 
-    closed = 0
+    built = closed = 0
 
-    def __init__(self, seed):
-        self.seed, self.t = seed, 0
+    def __init__(self):
+        self.seed, self.t = None, 0
+        FakeEnv.built += 1
 
     def reset(self, seed):
-        assert seed == self.seed
-        self.t = 0
+        self.seed, self.t = seed, 0
         return {"wrist": np.zeros((8, 8, 3), np.uint8)}
 
     def step(self, action):
@@ -60,10 +60,21 @@ def test_evaluate_counts_trials_and_successes():
     seeds = eval_seeds(5, offset=10)
     assert seeds == [EVAL_SEED_BASE + 10 + i for i in range(5)] and min(seeds) >= 1_000_000
     policy = CountingPolicy()
-    FakeEnv.closed = 0
+    FakeEnv.built = FakeEnv.closed = 0
     r = evaluate(policy, FakeEnv, seeds, progress=False)
     assert (r["successes"], r["trials"]) == (3, 5) and r["success_rate"] == 0.6
     assert r["ci95"] == list(wilson_interval(3, 5))
     assert [e["steps"] for e in r["episodes"]] == [3, 5, 3, 5, 3]
-    assert policy.resets == 5 and policy.calls == 19 and FakeEnv.closed == 5
+    assert policy.resets == 5 and policy.calls == 19 and FakeEnv.built == FakeEnv.closed == 1  # one env, reset per seed
     assert evaluate(CountingPolicy(), FakeEnv, [EVAL_SEED_BASE + 1], max_steps=2, progress=False)["episodes"][0]["steps"] == 2
+
+
+def test_evaluate_closes_the_env_when_a_trial_raises():
+    class Broken(CountingPolicy):
+        def select_action(self, obs):
+            raise RuntimeError("policy failed")
+
+    FakeEnv.built = FakeEnv.closed = 0
+    with pytest.raises(RuntimeError, match="policy failed"):
+        evaluate(Broken(), FakeEnv, eval_seeds(3), progress=False)
+    assert FakeEnv.built == FakeEnv.closed == 1

@@ -66,7 +66,7 @@ def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
 
 
 def lab_env_factory(checkpoint_config: dict, task: str, obj: str | None):
-    """make_env(seed) for the MuJoCo lab with the checkpoint's cameras (intrinsics from its training data).
+    """make_env() for the MuJoCo lab with the checkpoint's cameras (intrinsics from its training data).
 
     Only this command wrapper imports the lab; the library (`evaluate`) takes any env factory.
     """
@@ -79,7 +79,7 @@ def lab_env_factory(checkpoint_config: dict, task: str, obj: str | None):
     if missing:
         raise ValueError(f"checkpoint lacks the intrinsics of cameras {missing} (trained outside `nerfaug policy train`?)")
     intrinsics = {c: Intrinsics.from_dict(specs[c]["intrinsics"]) for c in cams}
-    return lambda seed: LabEnv(task, obj, cameras=intrinsics, seed_split="eval")  # scene compiled once, cached
+    return lambda: LabEnv(task, obj, cameras=intrinsics, seed_split="eval")
 
 
 def run_train(cfg: Annotated[TrainConfig, tyro.conf.OmitArgPrefixes]) -> Path:

@@ -1,7 +1,9 @@
 """Closed-loop evaluation: run the policy in an environment for N seeds; success rate with a Wilson interval.
 
-The library never imports the simulator: `evaluate` takes `make_env(seed) -> env`, where env has
+The library never imports the simulator: `evaluate` takes `make_env() -> env`, where env has
 `reset(seed) -> obs` and `step(action) -> (obs, success, done)`, obs a dict with camera name -> uint8 [H, W, 3].
+One env serves every trial: `reset(seed)` must set the whole state from the seed (the lab's does: a fresh
+LabEnv per trial gave the same episodes and cost 0.55 s more a trial, its GL context).
 """
 
 from __future__ import annotations
@@ -58,9 +60,9 @@ def run_episode(policy: Any, env: Env, seed: int, max_steps: int | None = None,
     return {"seed": int(seed), "success": bool(success), "steps": steps}
 
 
-def evaluate(policy: Any, make_env: Callable[[int], Env], seeds: Iterable[int], max_steps: int | None = None,
+def evaluate(policy: Any, make_env: Callable[[], Env], seeds: Iterable[int], max_steps: int | None = None,
              task: str | None = None, progress: bool = True) -> dict:
-    """Run one trial per seed (a fresh env from make_env(seed) each) and summarise.
+    """Run one trial per seed (one env from make_env(), reset to each seed) and summarise.
 
     Returns {"success_rate", "successes", "trials", "ci95": [lo, hi], "seeds", "episodes": [...], "seconds"}.
     A trial counts as a success as soon as the env reports success.
@@ -71,18 +73,18 @@ def evaluate(policy: Any, make_env: Callable[[int], Env], seeds: Iterable[int], 
     if hasattr(policy, "eval"):
         policy.eval()
     episodes, t0 = [], time.monotonic()
-    with _progress(progress) as bar:
-        job = bar.add_task("evaluating", total=len(seeds), ok=0) if bar is not None else None
-        for seed in seeds:
-            env = make_env(seed)
-            try:
+    env = make_env()
+    try:
+        with _progress(progress) as bar:
+            job = bar.add_task("evaluating", total=len(seeds), ok=0) if bar is not None else None
+            for seed in seeds:
                 episodes.append(run_episode(policy, env, seed, max_steps, task))
-            finally:
-                close = getattr(env, "close", None)
-                if callable(close):
-                    close()
-            if bar is not None:
-                bar.update(job, advance=1, ok=sum(e["success"] for e in episodes))
+                if bar is not None:
+                    bar.update(job, advance=1, ok=sum(e["success"] for e in episodes))
+    finally:
+        close = getattr(env, "close", None)
+        if callable(close):
+            close()
     k, n = sum(e["success"] for e in episodes), len(episodes)
     lo, hi = wilson_interval(k, n)
     return {"success_rate": k / n, "successes": k, "trials": n, "ci95": [lo, hi], "seeds": seeds,
