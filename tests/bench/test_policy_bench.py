@@ -312,3 +312,17 @@ def test_jobs_run_alongside_others_show_their_seconds_but_count_once(tmp_path):
     res = {"timings": rows, "tasks": [], "wall_s_this_run": 1.0, "config": {"train_workers": 2}}
     (title,) = [k for k in pr.time_tables(res) if k.startswith("All stages")]
     assert title.startswith(f"All stages: {group:.0f} s")
+
+
+def test_a_stage_can_correct_whether_it_was_cached(tmp_path):
+    clock = lab.StageClock(tmp_path / "timings.json")
+    with clock.stage("t: erase", False):  # first run: computed
+        pass
+    with clock.stage("t: erase", True, seconds_before=7.0) as stage:  # looked done, but its inputs changed: reran
+        stage["done"] = False
+    assert clock.rows["t: erase"]["seconds"] >= 7.0 and not clock.rows["t: erase"]["cached"]
+    with clock.stage("t: erase", False) as stage:  # found complete inside: the recorded time stands, cached
+        stage["done"] = True
+    assert lab.StageClock(tmp_path / "timings.json").rows["t: erase"] == {"seconds": clock.rows["t: erase"]["seconds"],
+                                                                           "cached": True}
+    assert clock.rows["t: erase"]["seconds"] >= 7.0

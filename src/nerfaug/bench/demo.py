@@ -97,8 +97,8 @@ def run_demo(cfg: DemoConfig) -> dict:
             lab.capture_object(obj, cap, views, size, lab.capture_depth(cfg.task))
         with clock.stage(f"object NeRF {role} ({obj})", (mdl / "config.json").is_file()):
             models[role] = lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device, cfg.nerf_steps)
-    with clock.stage("erase original", (p["erase"] / "meta.json").is_file()):
-        lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device)
+    with clock.stage("erase original", False) as stage:
+        stage["done"] = lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device)
     with clock.stage("augment (render + composite)", False):
         aug = lab.augment(p["demos"], [models["novel"]], p["erase"], p["augmented"], static, cfg.device)[0]
     with clock.stage("train Default policy", *lab.policy_state(p["policy_default"])):

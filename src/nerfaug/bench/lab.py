@@ -30,7 +30,9 @@ class StageClock:
         """`seconds_before`: what earlier, interrupted runs of a resumable stage spent (a policy's checkpoint
         saved mid-training knows it), added so a resumed stage is not timed by its last part alone."""
         t0 = time.perf_counter()
-        yield
+        found = {"done": bool(done)}
+        yield found  # the stage may correct `done` once it knows (an erase whose inputs changed reruns)
+        done = found["done"]
         if done and name in self.rows:
             self.rows[name] = {**self.rows[name], "cached": True}
         else:
@@ -128,14 +130,15 @@ def drop_if_stale(dataset: Path, erase_cache: Path, model: Path) -> bool:
 
 
 def erase(demos: Path, original_model: Path, out: Path, never_grasped: bool, quick: bool = False,
-          device: str = "cpu") -> Path:
+          device: str = "cpu") -> bool:
+    """Build or resume the erase cache at `out`. -> True when it was complete for these inputs (nothing redone)."""
     from nerfaug.augment.erase import run_erase
     from nerfaug.augment.erase_config import EraseConfig
 
     kw = dict(bg_iters=150, bg_frame_stride=4) if quick else {}
-    run_erase(EraseConfig(dataset=demos, out=out, original=original_model, never_grasped=never_grasped,
-                          device=device, **kw))
-    return out
+    res = run_erase(EraseConfig(dataset=demos, out=out, original=original_model, never_grasped=never_grasped,
+                                device=device, **kw))
+    return bool(res["resumed"] and not res["frames_erased_now"])
 
 
 def gripper_mjcf(demos: Path) -> Path:

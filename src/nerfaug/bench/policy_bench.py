@@ -35,7 +35,6 @@ from typing import Annotated
 import numpy as np
 import tyro
 
-from nerfaug.augment.erase_cache import VERSION as ERASE_CACHE_VERSION
 from nerfaug.bench import lab, report
 from nerfaug.bench.policy_report import (METHODS, PER_NOVEL, fidelity_tables, label, pooled, print_summary,
                                            write_report)
@@ -365,12 +364,9 @@ def _run_task(cfg, clock, task_name: str) -> dict:
     if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
         models = {o: lab.object_model(cfg.out, clock, o, cfg.views, cfg.nerf_seconds, cfg.nerf_steps, cfg.device,
                                       lab.capture_depth(task_name)) for o in [task.original, *novel]}
-        meta = d / "erase" / "erase.json"
-        doc = json.loads(meta.read_text()) if meta.is_file() else {}
-        done = doc.get("complete") and doc.get("version") == ERASE_CACHE_VERSION
-        with clock.stage(f"{task_name}: erase", bool(done)):  # resumes at once when its key is unchanged
-            lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static", cfg.fast_erase,
-                      cfg.device)
+        with clock.stage(f"{task_name}: erase", False) as stage:  # resumes at once when its key is unchanged
+            stage["done"] = lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static",
+                                      cfg.fast_erase, cfg.device)
     data = {o: _novel_data(cfg, clock, task, d, o, models, errors) for o in novel}
     policies = _train_all(cfg, clock, task_name, d, data, errors)
     evals = _evaluate_all(cfg, clock, task, d, policies, novel, errors)
