@@ -59,3 +59,26 @@ def test_fill_holes():
     m2 = m.copy()
     m2[4, 2:5] = False  # a channel to the outside: not a hole any more
     assert not fill_holes(m2)[4, 4]
+
+
+def test_something_held_at_a_narrower_opening_is_not_taken_over_as_gripper():
+    """cook_with_pot: the lid held at 31 mm is as still as the fingers and outside the can's masks, so it is
+    'gripper' in its bin; where the held can's bin is ambiguous (the can's mask) and shows the same colour, the
+    lid's pixels must not become gripper there (they kept the can's label in the erase). The palm, hidden by the
+    can's mask too, is still taken over from the open bin."""
+    rng = np.random.default_rng(2)
+    T, H, W = 60, 32, 32
+    frames = (rng.random((3 * T, H, W, 3)) * 255).astype(np.uint8)
+    opening = np.repeat([0.085, 0.06, 0.03], T)  # open | the can held | the lid held
+    frames[:, 26:, :] = (30, 30, 34)  # the palm along the bottom border
+    frames[T:2 * T, 8:26, 10:22] = (40, 60, 40)  # the held can, in front of the palm's top row too
+    frames[T:2 * T, 26, 10:22] = (30, 30, 34)
+    frames[2 * T:, 0:20, 10:22] = (40, 60, 40)  # the lid, held: as still, the same dark colour
+    objects = np.zeros(frames.shape[:3], np.uint8)
+    objects[T:2 * T, 8:27, 10:22] = 255  # the can's masks (they cover the palm's top row)
+    cfg = GripperMaskConfig(n_bins=3, grow_px=0, min_frames_per_bin=10)
+    m = estimate_gripper_model([frames], [opening], cfg, objects=[objects])
+    can = m.masks_for(np.array([0.06]))[0] > 0
+    assert not can[8:26, 10:22].any()  # the can's pixels are not gripper
+    assert can[26, 10:22].all()  # the palm under the can's masks: from the open bin
+    assert m.masks_for(np.array([0.03]))[0][5, 15] > 0  # the lid's own bin keeps it (nothing tells it apart)

@@ -241,15 +241,17 @@ def estimate_gripper_model(
         masks.append(m)
         ambiguous.append(amb)
     # A held object's mask also covers the gripper parts in front of it (the render cannot know them). Where a
-    # bin is ambiguous, a gripper pixel of another bin that shows the same colour there is taken over: the
-    # parts that do not move with the opening (the palm) are found in the bins where nothing covers them.
+    # bin is ambiguous, a gripper pixel of a wider bin that shows the same colour there is taken over: the parts
+    # that do not move with the opening (the palm) are found where nothing covers them. Only wider bins: a
+    # narrower one may hold something else, as still as the fingers and outside the object's masks (cook's lid
+    # at 31 mm passed its dark pixels on to the held can's bin, where they kept the can's label in the erase).
+    bin_opening = np.array([np.median(opening[bins == k]) for k in range(len(masks))])
     out = [m.copy() for m in masks]
     for k in range(len(masks)):
         for j in range(len(masks)):
-            if j != k and ambiguous[k].any():
+            if bin_opening[j] > bin_opening[k] and ambiguous[k].any():
                 same = np.abs(medians[k] - medians[j]).max(axis=-1) <= cfg.change_threshold * 255
                 out[k] |= ambiguous[k] & ~ambiguous[j] & masks[j] & same
-    bin_opening = np.array([np.median(opening[bins == k]) for k in range(len(out))])
     return GripperModel(edges, np.stack(out), np.stack(ambiguous) & ~np.stack(out),
                         np.stack(medians).clip(0, 255).astype(np.uint8), bin_opening)
 
