@@ -77,12 +77,15 @@ def test_a_run_from_before_the_per_task_overrides_had_none(tmp_path):
         pb._check_settings(pb.PolicyBenchConfig(out=tmp_path))  # the default override would mix step counts
 
 
-def test_a_run_from_before_the_turn_to_the_pads_resumes_only_without_it(tmp_path):
-    cfg = pb.PolicyBenchConfig(out=tmp_path, square_to_pads=False)
-    old = {k: getattr(cfg, k) for k in pb.PRODUCT_FIELDS if k != "square_to_pads"}
+@pytest.mark.parametrize("field", ["square_to_pads", "erase_gripper_mjcf"])
+def test_a_run_from_before_an_option_resumes_only_without_it(tmp_path, field):
+    """square_to_pads: its augmented demos keep the original's yaw; erase_gripper_mjcf: its erase estimated the
+    fingers from the demos."""
+    cfg = pb.PolicyBenchConfig(out=tmp_path, **{field: False})
+    old = {k: getattr(cfg, k) for k in pb.PRODUCT_FIELDS if k != field}
     (tmp_path / "settings.json").write_text(json.dumps(old))
-    with pytest.raises(ValueError, match="other settings.*square_to_pads.*False, True"):
-        pb._check_settings(pb.PolicyBenchConfig(out=tmp_path))  # its augmented demos keep the original's yaw
+    with pytest.raises(ValueError, match=f"other settings.*{field}.*False, True"):
+        pb._check_settings(pb.PolicyBenchConfig(out=tmp_path))
     pb._check_settings(cfg)
 
 

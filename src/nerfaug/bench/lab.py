@@ -130,14 +130,17 @@ def drop_if_stale(dataset: Path, erase_cache: Path, model: Path) -> bool:
 
 
 def erase(demos: Path, original_model: Path, out: Path, never_grasped: bool, quick: bool = False,
-          device: str = "cpu") -> bool:
-    """Build or resume the erase cache at `out`. -> True when it was complete for these inputs (nothing redone)."""
+          device: str = "cpu", with_gripper_mjcf: bool = False) -> bool:
+    """Build or resume the erase cache at `out`; with_gripper_mjcf: the lab gripper's MJCF is the occluder (erase
+    --gripper-mjcf) instead of finger masks estimated from the demos. -> True when it was complete for these
+    inputs (nothing redone)."""
     from nerfaug.augment.erase import run_erase
     from nerfaug.augment.erase_config import EraseConfig
 
     kw = dict(bg_iters=150, bg_frame_stride=4) if quick else {}
     res = run_erase(EraseConfig(dataset=demos, out=out, original=original_model, never_grasped=never_grasped,
-                                device=device, **kw))
+                                device=device, gripper_mjcf=gripper_mjcf(demos) if with_gripper_mjcf else None,
+                                **kw))
     return bool(res["resumed"] and not res["frames_erased_now"])
 
 

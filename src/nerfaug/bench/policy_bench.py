@@ -44,9 +44,11 @@ ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot
 # The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
 PRODUCT_FIELDS = ("episodes", "cameras", "task_cameras", "views", "nerf_seconds", "nerf_steps", "policy_steps",
                   "task_policy_steps", "policy_budget_s", "image_size", "color_jitter", "mix", "fast_erase", "seed", "redraw_fingers",
-                  "square_to_pads")
-# What a settings.json written before a field existed made: no per-task overrides, the demo's fingers, no turn.
-LEGACY = {"task_cameras": [], "task_policy_steps": [], "redraw_fingers": False, "square_to_pads": False}
+                  "square_to_pads", "erase_gripper_mjcf")
+# What a settings.json written before a field existed made: no per-task overrides, the demo's fingers, no turn,
+# the gripper estimated from the demos in erase.
+LEGACY = {"task_cameras": [], "task_policy_steps": [], "redraw_fingers": False, "square_to_pads": False,
+          "erase_gripper_mjcf": False}
 
 
 @dataclasses.dataclass
@@ -107,6 +109,12 @@ class PolicyBenchConfig:
     square_to_pads: bool = True
     """NeRF-Aug's augment turns the held novel object flush to the pads (`augment --square-to-pads`), as the pads
     turn a real box; off: it keeps the original's yaw in the fingers (a round original's: arbitrary)."""
+    erase_gripper_mjcf: bool = True
+    """Erase with the lab gripper's MJCF (`erase --gripper-mjcf`, the file --redraw-fingers gives augment): the
+    whole gripper rendered at every frame's pose and opening is the occluder, where without it the fingers are
+    estimated from the demos (their still pixels per opening), which also took the table in the gripper's shadow
+    (serve_on_plate's finger mask: over half the wrist view, holes in the novel plate). Gripper IoU against the lab's
+    0.88-1.00 with it, 0.24-0.77 without (lift_up_high, serve_on_plate; docs/benchmarks/erase_bench.md)."""
     augment_bench_json: Path | None = None
     """Optional OUT/augment_bench.json of `nerfaug bench augment`: its fidelity and time tables join the report."""
     strip_frames: int = 6
@@ -366,7 +374,7 @@ def _run_task(cfg, clock, task_name: str) -> dict:
                                       lab.capture_depth(task_name)) for o in [task.original, *novel]}
         with clock.stage(f"{task_name}: erase", False) as stage:  # resumes at once when its key is unchanged
             stage["done"] = lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static",
-                                      cfg.fast_erase, cfg.device)
+                                      cfg.fast_erase, cfg.device, cfg.erase_gripper_mjcf)
     data = {o: _novel_data(cfg, clock, task, d, o, models, errors) for o in novel}
     policies = _train_all(cfg, clock, task_name, d, data, errors)
     evals = _evaluate_all(cfg, clock, task, d, policies, novel, errors)
