@@ -34,5 +34,20 @@ def test_demo_bad_input():
         DemoConfig(task="lift_up_high", novel="orange_juice")
     with pytest.raises(ValueError, match="--nerf-steps must be >= 1"):
         DemoConfig(nerf_steps=0)
-    with pytest.raises(ValueError, match="--nerf-seconds >= 0"):
+    with pytest.raises(ValueError, match="--train-workers and --nerf-seconds >= 0"):
         DemoConfig(nerf_seconds=-1.0)
+
+
+def test_a_demo_folder_from_before_its_settings_resumes_only_with_the_legacy_options(tmp_path):
+    (tmp_path / "timings.json").write_text('{"record demos": {"seconds": 1.0, "cached": false}}')
+    with pytest.raises(ValueError, match="erase_gripper_mjcf.*use another --out"):
+        run_demo(DemoConfig(out=tmp_path))
+    assert not (tmp_path / "settings.json").exists()  # refused before anything was written
+    legacy = DemoConfig(out=tmp_path, erase_gripper_mjcf=False, redraw_fingers=False, square_to_pads=False)
+    from nerfaug.bench import demo, lab
+
+    lab.check_settings(tmp_path, {k: getattr(legacy, k) for k in demo.PRODUCT_FIELDS}, {}, demo.LEGACY, "demo",
+                       legacy_if_unwritten=True)  # what that run made: accepted and written down
+    assert json.loads((tmp_path / "settings.json").read_text())["erase_gripper_mjcf"] is False
+    with pytest.raises(ValueError, match="redraw_fingers"):
+        run_demo(DemoConfig(out=tmp_path, erase_gripper_mjcf=False, square_to_pads=False))

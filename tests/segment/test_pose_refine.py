@@ -69,6 +69,18 @@ def test_a_slipped_grasp_is_found_and_only_its_frames_move():
     np.testing.assert_allclose(T_new[3:8, :3, 3] - T_wo[3:8, :3, 3], np.repeat(delta_true[None], 5, 0), atol=1e-3)
 
 
+def test_without_one_view_a_hold_seen_from_one_pose_keeps_the_chains_pose():
+    cams, T_wo, events = _scene(np.array([0.003, -0.004, -0.008]))
+    # Cameras carried with the object (a wrist camera and what it holds): one view of it for the whole hold.
+    T_mount = [se3.inv_T(T_wo[3]) @ T_wc[3] for _, _, T_wc, _ in cams]
+    cams = [(i, f, T_wo @ M, b) for (i, f, _, b), M in zip(cams, T_mount)]
+    T_new, fixes = refine_trajectory(Box(), cams, T_wo, events, RefineOptions(one_view=False))
+    assert fixes == []
+    np.testing.assert_array_equal(T_new, T_wo)
+    _, fixes = refine_trajectory(Box(), cams, T_wo, events, RefineOptions())
+    assert [f["held"] for f in fixes][:1] == [True]  # by default the hold is searched all the same
+
+
 def test_frames_at_the_chains_pose_keep_it_exactly():
     cams, T_wo, events = _scene(np.zeros(3))
     T_new, fixes = refine_trajectory(Box(), cams, T_wo, events, RefineOptions())

@@ -23,7 +23,8 @@ NOT_IN_KEY = ("dataset", "out", "device", "threads", "workers", "rebuild", "orig
 STAGE_FIELDS = {
     "masks": ("roi_min", "roi_max", "sam_model_type", "grasp_signal", "close_below_m", "open_above_m",
               "attach_radius_m", "settle_on_release", "never_grasped", "sigma_t_m", "sigma_r_rad", "held_sigma_scale",
-              "max_band_px", "grabcut_iters", "grabcut_min_px", "front_min_px", "allow_other_object", "refine_pose_m"),
+              "max_band_px", "grabcut_iters", "grabcut_min_px", "front_min_px", "allow_other_object", "refine_pose_m",
+              "refine_one_view"),
     "occluders": ("gripper_bins", "gripper_change_threshold", "gripper_max_changed_fraction", "bg_frame_stride", "seed"),
     "background": ("fill", "bg_iters", "bg_rays", "bg_samples", "bg_height_m", "bg_max_extent_m"),
 }
@@ -77,6 +78,10 @@ class EraseConfig:
     """With --original: each grasp's hold and each rest after a release gets the translation (up to this far, per
     axis, metres) that best explains the frames, rendered and compared (`segment.pose_refine`): the chain freezes a
     grasp that slips and sets a released object on the table when it lands on a chest's floor. 0: off."""
+    refine_one_view: bool = RefineOptions.one_view
+    """Also move spans no camera sees from more than one pose (a hold in the wrist camera alone), where depth is
+    seen only as size: finds a 1 cm slip halfway, and moves holds that do not slip by 7-14 mm
+    (`RefineOptions.one_view`)."""
     max_band_px: float = MaskOptions.max_band_px
     """Cap on GrabCut's band half-width in pixels."""
     grabcut_iters: int = MaskOptions.grabcut_iters
@@ -208,7 +213,7 @@ class EraseConfig:
                            front_min_px=self.front_min_px if self.never_grasped else 0)
 
     def refine_options(self) -> RefineOptions:
-        return RefineOptions(range_m=self.refine_pose_m)
+        return RefineOptions(range_m=self.refine_pose_m, one_view=self.refine_one_view)
 
     def gripper_options(self) -> GripperMaskConfig:
         return GripperMaskConfig(n_bins=self.gripper_bins, change_threshold=self.gripper_change_threshold,

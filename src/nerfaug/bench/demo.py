@@ -8,6 +8,7 @@ both on the original and the novel object -> report. Every stage is cached under
 from __future__ import annotations
 
 import dataclasses
+import html
 import time
 from pathlib import Path
 from typing import Annotated
@@ -16,6 +17,13 @@ import numpy as np
 import tyro
 
 from nerfaug.bench import lab, report
+from nerfaug.workers import n_workers
+
+# The fields whose change alters a cached product (OUT/settings.json); trials, workers and device may change.
+PRODUCT_FIELDS = ("task", "novel", "quick", "episodes", "nerf_seconds", "nerf_steps", "policy_steps",
+                  "policy_budget_s", "image_size", "erase_gripper_mjcf", "redraw_fingers", "square_to_pads")
+# What a run folder from before settings.json made: the fingers estimated in erase, neither redrawn nor turned.
+LEGACY = {"erase_gripper_mjcf": False, "redraw_fingers": False, "square_to_pads": False}
 
 
 @dataclasses.dataclass
@@ -47,9 +55,19 @@ class DemoConfig:
     device: str = "cpu"
     """Torch device (cpu or cuda)."""
     threads: int = 0
-    """Torch threads for policy training (0: torch's default)."""
+    """Torch CPU threads for policy training, split between the trainings at once (0: all cores)."""
     eval_workers: int = 2
     """Evaluations run in this many processes at once (0: one per CPU core)."""
+    train_workers: int = 2
+    """Policies trained at once (both: on 2 cores two 1-thread trainings make 1.3x the steps of one 2-thread one)."""
+    erase_gripper_mjcf: bool = True
+    """Erase with the lab gripper's MJCF as the occluder (`erase --gripper-mjcf`), as `bench policy` does; off: the
+    fingers estimated from the demos (lift_up_high's gripper IoU against the lab's 0.24-0.77 that way, 0.88-1.00
+    with it, docs/benchmarks/erase_bench.md)."""
+    redraw_fingers: bool = True
+    """Draw the fingers closed on the novel object (`augment --gripper-mjcf`), as `bench policy` does."""
+    square_to_pads: bool = True
+    """Turn the held novel object flush to the pads (`augment --square-to-pads`), as `bench policy` does."""
 
     def __post_init__(self) -> None:
         from nerfaug.sim.tasks import get_task
@@ -63,9 +81,10 @@ class DemoConfig:
             # Step-bounded NeRFs (repeatable): a 12 s budget stopped anywhere near 30-50 steps, where an object's
             # solid part may still be a 1 mm speck that erase rightly refuses; 100 steps gave 5-13 cm objects.
             self.nerf_seconds, self.nerf_steps, self.policy_steps, self.policy_budget_s = 0.0, 100, 60, 30.0
-        if self.episodes < 1 or self.trials < 1 or self.eval_workers < 0 or self.nerf_steps < 1 or self.nerf_seconds < 0:
-            raise ValueError("demo: --episodes, --trials and --nerf-steps must be >= 1; --eval-workers and "
-                             "--nerf-seconds >= 0")
+        if self.episodes < 1 or self.trials < 1 or self.nerf_steps < 1 or min(self.eval_workers,
+                                                                                  self.train_workers, self.nerf_seconds) < 0:
+            raise ValueError("demo: --episodes, --trials and --nerf-steps must be >= 1; --eval-workers, "
+                             "--train-workers and --nerf-seconds >= 0")
 
 
 def _strip(demos: Path, aug: Path, cam: str, n: int = 6) -> np.ndarray:
@@ -83,6 +102,8 @@ def run_demo(cfg: DemoConfig) -> dict:
 
     task, out = get_task(cfg.task), Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    lab.check_settings(out, {k: getattr(cfg, k) for k in PRODUCT_FIELDS},
+                       {f.name: f.default for f in dataclasses.fields(cfg)}, LEGACY, "demo", legacy_if_unwritten=True)
     clock = lab.StageClock(out / "timings.json")
     static = task.swap_role == "static"
     p = {k: out / k for k in ("demos", "erase", "augmented", "policy_default", "policy_nerfaug")}
@@ -98,15 +119,12 @@ def run_demo(cfg: DemoConfig) -> dict:
         with clock.stage(f"object NeRF {role} ({obj})", (mdl / "config.json").is_file()):
             models[role] = lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device, cfg.nerf_steps)
     with clock.stage("erase original", False) as stage:
-        stage["done"] = lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device)
+        stage["done"] = lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device,
+                                  cfg.erase_gripper_mjcf)
     with clock.stage("augment (render + composite)", False):
-        aug = lab.augment(p["demos"], [models["novel"]], p["erase"], p["augmented"], static, cfg.device)[0]
-    with clock.stage("train Default policy", *lab.policy_state(p["policy_default"])):
-        lab.train_policy([p["demos"]], p["policy_default"], cfg.policy_steps, cfg.policy_budget_s, cfg.image_size,
-                         cfg.device, threads=cfg.threads)
-    with clock.stage("train NeRF-Aug policy", *lab.policy_state(p["policy_nerfaug"])):
-        lab.train_policy([p["demos"], aug], p["policy_nerfaug"], cfg.policy_steps, cfg.policy_budget_s,
-                         cfg.image_size, cfg.device, threads=cfg.threads)
+        aug = lab.augment(p["demos"], [models["novel"]], p["erase"], p["augmented"], static, cfg.device,
+                          redraw_fingers=cfg.redraw_fingers, square_to_pads=cfg.square_to_pads)[0]
+    _train_both(cfg, clock, [[p["demos"]], [p["demos"], aug]], [p["policy_default"], p["policy_nerfaug"]])
     cells = [(name, role, obj) for name in ("default", "nerfaug")
              for role, obj in (("original", task.original), ("novel", cfg.novel))]
     jobs = [(p[f"policy_{name}"], cfg.task, obj, cfg.trials, out / f"eval_{name}_{obj}.json") for name, _, obj in cells]
@@ -118,6 +136,28 @@ def run_demo(cfg: DemoConfig) -> dict:
             raise r
     results = {(name, role): r for (name, role, _), r in zip(cells, evals)}
     return _write_report(cfg, task, out, clock, results, aug)
+
+
+def _train_both(cfg: DemoConfig, clock, datasets: list[list[Path]], outs: list[Path]) -> None:
+    """Default and NeRF-Aug, `train_workers` at a time; each policy's own seconds are shown within the stage."""
+    states = [lab.policy_state(o) for o in outs]
+    jobs = [(d, o, cfg.policy_steps, cfg.policy_budget_s, cfg.image_size, 0.0, 0) for d, o in zip(datasets, outs)]
+    workers = n_workers(cfg.train_workers, len(jobs))
+    group = f"train both policies ({workers} at once, wall)"
+    with clock.stage(group, all(done for done, _ in states), sum(s for _, s in states) / workers):
+        trained = lab.train_many(jobs, cfg.device, workers, cfg.threads)
+    for name, o, r, (done, _) in zip(("train Default policy", "train NeRF-Aug policy"), outs, trained, states):
+        if isinstance(r, Exception):
+            raise r
+        clock.record_within(name, lab.policy_state(o)[1], done, group)
+
+
+def _method_note(cfg: DemoConfig) -> str:
+    return (f"{cfg.episodes} demos; NeRF-Aug trained on them plus their augmented copies (mixed), Default on them "
+            f"alone; {cfg.trials} trials a cell on seeds >= 1,000,000. Erase: the gripper "
+            + ("from its MJCF" if cfg.erase_gripper_mjcf else "estimated from the demos")
+            + "; augment: the fingers " + ("closed on the novel object" if cfg.redraw_fingers else "as in the demo")
+            + (", the held object turned flush to the pads." if cfg.square_to_pads else "."))
 
 
 def _complete(demos: Path, n: int) -> bool:
@@ -139,15 +179,16 @@ def _write_report(cfg, task, out: Path, clock, results: dict, aug: Path) -> dict
             series[label].append((r["success_rate"], lo, hi))
         rows.append(row)
     header = ["policy", f"original: {task.original}", f"novel: {cfg.novel}"]
-    times = [[k, v["seconds"], "cached" if v.get("cached") else ""] for k, v in clock.rows.items()]
+    times = [[k, v["seconds"], lab.stage_flags(v)] for k, v in clock.rows.items()]
     svg = report.bar_chart_svg([task.original, cfg.novel], series, f"{cfg.task}: success rate (95% CI)")
     report.write_atomic(out / "success.svg", svg)
-    md = "\n\n".join([f"# nerfaug demo: {cfg.task}", report.markdown_table(header, rows),
+    how = _method_note(cfg)
+    md = "\n\n".join([f"# nerfaug demo: {cfg.task}", how, report.markdown_table(header, rows),
                       report.markdown_table(["stage", "seconds", ""], times),
                       "![original vs augmented](strip.png)"])
     report.write_atomic(out / "report.md", md + "\n")
     page = report.html_page(f"nerfaug demo: {cfg.task} ({task.original} -> {cfg.novel})", [
-        ("Success (the paper's Table 1 layout)", report.html_table(header, rows) + svg),
+        ("Success (the paper's Table 1 layout)", f"<p>{html.escape(how)}</p>" + report.html_table(header, rows) + svg),
         ("Original demo (top) and the same frames augmented with the novel object (bottom)",
          "<img src='strip.png'>"),
         ("Time per stage", report.html_table(["stage", "seconds", ""], times)),

@@ -49,6 +49,30 @@ class StageClock:
         write_json_atomic(self.path, self.rows)
 
 
+def stage_flags(row: dict) -> str:
+    """A StageClock row's notes for a time table: cached, and the stage it ran within."""
+    return ", ".join((["cached"] if row.get("cached") else []) + ([f"within {row['within']}"] if "within" in row else []))
+
+
+def check_settings(out: Path, now: dict, defaults: dict, legacy: dict, who: str, legacy_if_unwritten: bool = False) -> None:
+    """Refuse a rerun into `out` whose product settings differ from those its cached stages were made with
+    (OUT/settings.json), else write them. A field added since the file was written counts as its `legacy` value,
+    else its default. legacy_if_unwritten: a folder with timings.json but no settings.json (from before it was
+    kept) was made with the `legacy` values of those fields."""
+    path, now = Path(out) / "settings.json", json.loads(json.dumps(now))  # tuples compare as JSON lists
+    if path.is_file():
+        old = json.loads(path.read_text())
+    else:  # unwritten: the same settings, or (legacy_if_unwritten, a run folder) the legacy ones for those fields
+        old = {**now, **legacy} if legacy_if_unwritten and (Path(out) / "timings.json").is_file() else now
+    missing = {k: legacy[k] if k in legacy else json.loads(json.dumps(defaults[k])) for k in now if k not in old}
+    old = {**old, **missing}
+    diff = {k: (old[k], v) for k, v in now.items() if old[k] != v}
+    if diff:
+        raise ValueError(f"{who}: {out} holds products made with other settings {diff} (old, new); "
+                         "use another --out, or delete it to start afresh")
+    write_json_atomic(path, now)
+
+
 def record_demos(task: str, obj: str, n: int, seed: int, out: Path, cameras=("wrist",), size: int = 128) -> Path:
     from nerfaug.sim.record import RecordConfig, record
 

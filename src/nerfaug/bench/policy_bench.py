@@ -404,15 +404,8 @@ def _strip(cfg, d: Path, novel: str, data: dict) -> dict:
 
 # ---------------------------------------------------------------------------------------------- the run
 def _check_settings(cfg) -> None:
-    path, now = cfg.out / "settings.json", json.loads(json.dumps({k: getattr(cfg, k) for k in PRODUCT_FIELDS}))
-    old = json.loads(path.read_text()) if path.is_file() else now
-    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
-    old = {k: old.get(k, LEGACY.get(k, json.loads(json.dumps(defaults[k])))) for k in now}  # a field added since
-    diff = {k: (old.get(k), v) for k, v in now.items() if old.get(k) != v}
-    if diff:
-        raise ValueError(f"bench policy: {cfg.out} holds products made with other settings {diff} (old, new); "
-                         "use another --out, or delete it to start afresh")
-    report.save_json(path, now)
+    lab.check_settings(cfg.out, {k: getattr(cfg, k) for k in PRODUCT_FIELDS},
+                       {f.name: f.default for f in dataclasses.fields(cfg)}, LEGACY, "bench policy")
 
 
 def run(cfg: Annotated[PolicyBenchConfig, tyro.conf.OmitArgPrefixes]) -> dict:

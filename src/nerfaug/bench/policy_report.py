@@ -7,7 +7,7 @@ import html
 import json
 from pathlib import Path
 
-from nerfaug.bench import report
+from nerfaug.bench import lab, report
 
 METHODS = ("default", "nerfaug", "paste2d", "colour", "oracle")
 PER_NOVEL = ("nerfaug", "paste2d", "oracle")  # one policy per novel object; the others one per task
@@ -73,10 +73,6 @@ def _sum(timings: dict, prefix: str, exact: bool = False) -> str:
     return f"{sum(r['seconds'] for r in rs):.1f}{'*' if all(r.get('cached') for r in rs) else ''}" if rs else "-"
 
 
-def _flags(row: dict) -> str:
-    return ", ".join((["cached"] if row.get("cached") else []) + ([f"within {row['within']}"] if "within" in row else []))
-
-
 def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     tm, t3, t2 = res["timings"], [], []
     for t in (t for t in res["tasks"] if "error" not in t):
@@ -98,7 +94,7 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
             ["task", "novel", "capture", "NeRF", "augment (render + composite)", "2D paste", "Oracle demos",
              "train NeRF-Aug", "train 2D paste", "train Oracle"], t2),
         f"All stages: {total:.0f} s as first computed; this run {res['wall_s_this_run']:.0f} s wall": (
-            ["stage", "seconds", ""], [[k, v["seconds"], _flags(v)] for k, v in tm.items()]),
+            ["stage", "seconds", ""], [[k, v["seconds"], lab.stage_flags(v)] for k, v in tm.items()]),
     }
 
 

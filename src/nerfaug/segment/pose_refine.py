@@ -20,6 +20,9 @@ import numpy as np
 from nerfaug.geometry.camera import Intrinsics, pixel_centers, project, unproject
 
 
+ONE_VIEW_M = 0.01  # a camera's positions in the object's frame closer than this over a span: one view of it
+
+
 @dataclasses.dataclass(frozen=True)
 class RefineOptions:
     """How the chain's grasp and release poses are corrected (a subset of EraseConfig)."""
@@ -36,6 +39,13 @@ class RefineOptions:
     """The background model's pixels lie this far (inner, outer) outside the chain's silhouette."""
     min_gain: float = 0.02
     """The correction is kept only when it raises the mean log-odds per point by this much against none."""
+    one_view: bool = True
+    """Also correct a span that no camera sees from poses `ONE_VIEW_M` apart (a hold seen by the wrist camera alone:
+    it keeps one pose in that view, where its depth shows only as its size and the colours decide). On the policy
+    benchmark's wrist-only demos: place_in_chest's bottle, which slides 1 cm down the pads, 9.9 -> 5.0 mm with it
+    (NeRF-Aug, one policy each: 20/20 on the wine bottle, 11/20 without); but every hold that the chain had right to
+    0.1-0.5 mm on lift_up_high, remove_object and cook_with_pot moved by 7-14 mm, leaving a strip of the carton
+    beside the fingers (docs/benchmarks/pictures/policy_s35_lift_hold_pose.png)."""
 
     def __post_init__(self) -> None:
         if not (self.range_m > 0 and self.frames >= 1 and self.points_per_frame >= 1 and self.bins >= 2
@@ -173,23 +183,31 @@ def segments(events, T: int) -> list[tuple[int, int, bool]]:
 def refine_trajectory(model, cams: list[tuple], T_world_obj: np.ndarray, events, opts: RefineOptions, chunk: int = 16,
                       device: str = "cpu") -> tuple[np.ndarray, list[dict]]:
     """cams: [(Intrinsics, frames uint8 [T, H, W, 3], T_world_cam [T, 4, 4], blocked bool [T, H, W] or None)].
-    -> (T_world_obj [T, 4, 4] with each segment moved by its delta in the object's frame, one dict per segment:
-    t0, t1, held, delta_m, err, err0)."""
+    -> (T_world_obj [T, 4, 4] with each segment moved by its delta in the object's frame, one dict per segment
+    searched (without `one_view`, those seen from more than one pose): t0, t1, held, delta_m, err, err0)."""
     from nerfaug.geometry.pose_chain import T_obj_cam
     from nerfaug.segment.object_masks import render_model
 
     T_wo, fixes = np.asarray(T_world_obj, np.float64), []
     for t0, t1, held in segments(events, len(T_wo)):
         ts = np.unique(np.linspace(t0, t1 - 1, min(opts.frames, t1 - t0)).round().astype(int))
+        T_ocs = [T_obj_cam(T_wo[ts], T_wc[ts]) for _, _, T_wc, _ in cams]
+        if not opts.one_view and max(baseline_m(T_oc) for T_oc in T_ocs) < ONE_VIEW_M:
+            continue
         views = []
-        for intr, frames, T_wc, blocked in cams:
-            T_oc = T_obj_cam(T_wo[ts], T_wc[ts])
+        for (intr, frames, T_wc, blocked), T_oc in zip(cams, T_ocs):
             _, alpha, depth = render_model(model, intr, T_oc, chunk, device)
             blk = np.zeros(alpha.shape, bool) if blocked is None else np.asarray(blocked[ts]) > 0
             views.append(surface_views(intr, np.asarray(frames[ts]), alpha, depth, T_oc, blk, opts))
         delta, err, err0 = best_delta(views, opts)
         fixes.append({"t0": t0, "t1": t1, "held": held, "delta_m": delta.tolist(), "err": err, "err0": err0})
     return apply_fixes(T_wo, fixes), fixes
+
+
+def baseline_m(T_obj_cam: np.ndarray) -> float:
+    """The widest distance between a camera's positions in the object's frame over frames [F, 4, 4] (metres)."""
+    p = T_obj_cam[:, :3, 3]
+    return float(np.linalg.norm(p[:, None] - p[None], axis=-1).max()) if len(p) else 0.0
 
 
 def apply_fixes(T_world_obj: np.ndarray, fixes: list[dict]) -> np.ndarray:
