@@ -43,9 +43,9 @@ class RefineOptions:
     """Also correct a span that no camera sees from poses `ONE_VIEW_M` apart (a hold seen by the wrist camera alone:
     it keeps one pose in that view, where its depth shows only as its size and the colours decide). On the policy
     benchmark's wrist-only demos: place_in_chest's bottle, which slides 1 cm down the pads, 9.9 -> 5.0 mm with it
-    (NeRF-Aug, one policy each: 20/20 on the wine bottle, 11/20 without); but every hold that the chain had right to
-    0.1-0.5 mm on lift_up_high, remove_object and cook_with_pot moved by 7-14 mm, leaving a strip of the carton
-    beside the fingers (docs/benchmarks/pictures/policy_s35_lift_hold_pose.png)."""
+    (NeRF-Aug, training seeds 0 / 1: 20 / 16 of 20 on the wine bottle, 11 / 18 without); but every hold the chain
+    had right to 0.1-0.5 mm on lift_up_high, remove_object and cook_with_pot moved by 7-14 mm, leaving a strip of
+    the carton beside the fingers (docs/benchmarks/pictures/policy_s35_lift_hold_pose.png)."""
 
     def __post_init__(self) -> None:
         if not (self.range_m > 0 and self.frames >= 1 and self.points_per_frame >= 1 and self.bins >= 2
