@@ -154,10 +154,7 @@ def _train_both(cfg: DemoConfig, clock, datasets: list[list[Path]], outs: list[P
 
 def _method_note(cfg: DemoConfig) -> str:
     return (f"{cfg.episodes} demos; NeRF-Aug trained on them plus their augmented copies (mixed), Default on them "
-            f"alone; {cfg.trials} trials a cell on seeds >= 1,000,000. Erase: the gripper "
-            + ("from its MJCF" if cfg.erase_gripper_mjcf else "estimated from the demos")
-            + "; augment: the fingers " + ("closed on the novel object" if cfg.redraw_fingers else "as in the demo")
-            + (", the held object turned flush to the pads." if cfg.square_to_pads else "."))
+            f"alone; {cfg.trials} trials a cell on seeds >= 1,000,000. " + lab.how_made(dataclasses.asdict(cfg)))
 
 
 def _complete(demos: Path, n: int) -> bool:

@@ -54,6 +54,17 @@ def stage_flags(row: dict) -> str:
     return ", ".join((["cached"] if row.get("cached") else []) + ([f"within {row['within']}"] if "within" in row else []))
 
 
+def how_made(c: dict) -> str:
+    """The sentences a report gives on how its NeRF-Aug data was made (keys redraw_fingers, square_to_pads,
+    erase_gripper_mjcf of a benchmark's or the demo's config)."""
+    return (("NeRF-Aug's wrist views show the fingers closed on the novel object (augment --gripper-mjcf)."
+             if c.get("redraw_fingers") else "NeRF-Aug's wrist views keep the demo's fingers (at the original's width).")
+            + (" The held novel object is turned flush to the pads (augment --square-to-pads)." if c.get("square_to_pads")
+               else " The held novel object keeps the original's yaw in the fingers.")
+            + (" Erase took the gripper from its MJCF (erase --gripper-mjcf)." if c.get("erase_gripper_mjcf")
+               else " Erase estimated the fingers from the demos."))
+
+
 def check_settings(out: Path, now: dict, defaults: dict, legacy: dict, who: str, legacy_if_unwritten: bool = False) -> None:
     """Refuse a rerun into `out` whose product settings differ from those its cached stages were made with
     (OUT/settings.json), else write them. A field added since the file was written counts as its `legacy` value,

@@ -124,12 +124,7 @@ def _notes(res: dict) -> str:
     budget = f" or {c['policy_budget_s']:g} s per {c['policy_steps']} steps" if c["policy_budget_s"] else ""
     steps = _with_overrides(str(c["policy_steps"]), c.get("task_policy_steps", ()))
     cams = _with_overrides("+".join(c["cameras"]), c.get("task_cameras", ()))
-    fingers = ("NeRF-Aug's wrist views show the fingers closed on the novel object (augment --gripper-mjcf)."
-               if c.get("redraw_fingers") else "NeRF-Aug's wrist views keep the demo's fingers (at the original's width).")
-    fingers += (" The held novel object is turned flush to the pads (augment --square-to-pads)." if c.get("square_to_pads")
-                else " The held novel object keeps the original's yaw in the fingers.")
-    fingers += (" Erase took the gripper from its MJCF (erase --gripper-mjcf)." if c.get("erase_gripper_mjcf")
-                else " Erase estimated the fingers from the demos.")
+    fingers = lab.how_made(c)
     k = c.get("policy_seeds", 1)
     seeds = (f"Every row is {k} policies (training seeds 0-{k - 1}); a cell pools their trials, the successes of each "
              "in brackets, and the train columns below sum them." if k > 1 else
