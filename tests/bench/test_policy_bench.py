@@ -89,6 +89,17 @@ def test_a_run_from_before_an_option_resumes_only_without_it(tmp_path, field):
     pb._check_settings(cfg)
 
 
+def test_a_run_from_before_refine_one_view_refined_every_hold(tmp_path):
+    cfg = pb.PolicyBenchConfig(out=tmp_path)
+    old = {k: getattr(cfg, k) for k in pb.PRODUCT_FIELDS if k != "refine_one_view"}
+    (tmp_path / "settings.json").write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="other settings.*refine_one_view.*True, False"):
+        pb._check_settings(pb.PolicyBenchConfig(out=tmp_path, refine_one_view=False))
+    pb._check_settings(cfg)  # the erase it cached refined them: the default resumes it
+    assert "--no-refine-one-view" in lab.how_made({"refine_one_view": False})
+    assert "refine" not in lab.how_made(dataclasses.asdict(cfg))
+
+
 def test_quick_and_object_filters():
     q = pb.PolicyBenchConfig(quick=True)
     assert q.tasks == ("remove_object",) and q.novel_for("remove_object") == ["popcorn"]

@@ -21,7 +21,8 @@ from nerfaug.workers import n_workers
 
 # The fields whose change alters a cached product (OUT/settings.json); trials, workers and device may change.
 PRODUCT_FIELDS = ("task", "novel", "quick", "episodes", "nerf_seconds", "nerf_steps", "policy_steps",
-                  "policy_budget_s", "image_size", "erase_gripper_mjcf", "redraw_fingers", "square_to_pads")
+                  "policy_budget_s", "image_size", "erase_gripper_mjcf", "redraw_fingers", "square_to_pads",
+                  "refine_one_view")
 # What a run folder from before settings.json made: the fingers estimated in erase, neither redrawn nor turned.
 LEGACY = {"erase_gripper_mjcf": False, "redraw_fingers": False, "square_to_pads": False}
 
@@ -68,6 +69,10 @@ class DemoConfig:
     """Draw the fingers closed on the novel object (`augment --gripper-mjcf`), as `bench policy` does."""
     square_to_pads: bool = True
     """Turn the held novel object flush to the pads (`augment --square-to-pads`), as `bench policy` does."""
+    refine_one_view: bool = True
+    """Erase refines a held object's pose also over a hold the wrist camera sees from one pose (`erase
+    --refine-one-view`); off, it keeps the pose chain's pose there: lift_up_high's held carton then stays at 0.1 mm
+    from the sim's pose, where the refinement moved it 13.8 mm (docs/benchmarks/policy_one_view_bench.md)."""
 
     def __post_init__(self) -> None:
         from nerfaug.sim.tasks import get_task
@@ -120,7 +125,7 @@ def run_demo(cfg: DemoConfig) -> dict:
             models[role] = lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device, cfg.nerf_steps)
     with clock.stage("erase original", False) as stage:
         stage["done"] = lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device,
-                                  cfg.erase_gripper_mjcf)
+                                  cfg.erase_gripper_mjcf, cfg.refine_one_view)
     with clock.stage("augment (render + composite)", False):
         aug = lab.augment(p["demos"], [models["novel"]], p["erase"], p["augmented"], static, cfg.device,
                           redraw_fingers=cfg.redraw_fingers, square_to_pads=cfg.square_to_pads)[0]

@@ -56,13 +56,15 @@ def stage_flags(row: dict) -> str:
 
 def how_made(c: dict) -> str:
     """The sentences a report gives on how its NeRF-Aug data was made (keys redraw_fingers, square_to_pads,
-    erase_gripper_mjcf of a benchmark's or the demo's config)."""
+    erase_gripper_mjcf, refine_one_view of a benchmark's or the demo's config)."""
     return (("NeRF-Aug's wrist views show the fingers closed on the novel object (augment --gripper-mjcf)."
              if c.get("redraw_fingers") else "NeRF-Aug's wrist views keep the demo's fingers (at the original's width).")
             + (" The held novel object is turned flush to the pads (augment --square-to-pads)." if c.get("square_to_pads")
                else " The held novel object keeps the original's yaw in the fingers.")
             + (" Erase took the gripper from its MJCF (erase --gripper-mjcf)." if c.get("erase_gripper_mjcf")
-               else " Erase estimated the fingers from the demos."))
+               else " Erase estimated the fingers from the demos.")
+            + ("" if c.get("refine_one_view", True) else " Erase kept a held object at the pose chain's pose over a"
+               " hold its cameras saw from one pose (erase --no-refine-one-view)."))
 
 
 def check_settings(out: Path, now: dict, defaults: dict, legacy: dict, who: str, legacy_if_unwritten: bool = False) -> None:
@@ -165,17 +167,17 @@ def drop_if_stale(dataset: Path, erase_cache: Path, model: Path) -> bool:
 
 
 def erase(demos: Path, original_model: Path, out: Path, never_grasped: bool, quick: bool = False,
-          device: str = "cpu", with_gripper_mjcf: bool = False) -> bool:
+          device: str = "cpu", with_gripper_mjcf: bool = False, refine_one_view: bool = True) -> bool:
     """Build or resume the erase cache at `out`; with_gripper_mjcf: the lab gripper's MJCF is the occluder (erase
-    --gripper-mjcf) instead of finger masks estimated from the demos. -> True when it was complete for these
-    inputs (nothing redone)."""
+    --gripper-mjcf) instead of finger masks estimated from the demos; refine_one_view off: erase
+    --no-refine-one-view. -> True when it was complete for these inputs (nothing redone)."""
     from nerfaug.augment.erase import run_erase
     from nerfaug.augment.erase_config import EraseConfig
 
     kw = dict(bg_iters=150, bg_frame_stride=4) if quick else {}
     res = run_erase(EraseConfig(dataset=demos, out=out, original=original_model, never_grasped=never_grasped,
                                 device=device, gripper_mjcf=gripper_mjcf(demos) if with_gripper_mjcf else None,
-                                **kw))
+                                refine_one_view=refine_one_view, **kw))
     return bool(res["resumed"] and not res["frames_erased_now"])
 
 

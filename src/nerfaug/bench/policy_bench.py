@@ -44,7 +44,7 @@ ALL_TASKS = ("remove_object", "place_in_chest", "serve_on_plate", "cook_with_pot
 # The fields whose change alters a cached product (see _check_settings); trials, rows, tasks, objects may change.
 PRODUCT_FIELDS = ("episodes", "cameras", "task_cameras", "views", "nerf_seconds", "nerf_steps", "policy_steps",
                   "task_policy_steps", "policy_budget_s", "image_size", "color_jitter", "mix", "fast_erase", "seed", "redraw_fingers",
-                  "square_to_pads", "erase_gripper_mjcf")
+                  "square_to_pads", "erase_gripper_mjcf", "refine_one_view")
 # What a settings.json written before a field existed made: no per-task overrides, the demo's fingers, no turn,
 # the gripper estimated from the demos in erase.
 LEGACY = {"task_cameras": [], "task_policy_steps": [], "redraw_fingers": False, "square_to_pads": False,
@@ -115,6 +115,10 @@ class PolicyBenchConfig:
     estimated from the demos (their still pixels per opening), which also took the table in the gripper's shadow
     (serve_on_plate's finger mask: over half the wrist view, holes in the novel plate). Gripper IoU against the lab's
     0.88-1.00 with it, 0.24-0.77 without (lift_up_high, serve_on_plate; docs/benchmarks/erase_bench.md)."""
+    refine_one_view: bool = True
+    """Erase refines a held object's pose also over a hold the wrist camera sees from one pose (`erase
+    --refine-one-view`); off: the pose chain's pose there. NeRF-Aug 18, 20, 11, 16, 17 of 20 off against 16, 20, 20,
+    19, 20 on (docs/benchmarks/policy_one_view_bench.md): place_in_chest's bottle, which slips in the pads, needs it."""
     augment_bench_json: Path | None = None
     """Optional OUT/augment_bench.json of `nerfaug bench augment`: its fidelity and time tables join the report."""
     strip_frames: int = 6
@@ -374,7 +378,7 @@ def _run_task(cfg, clock, task_name: str) -> dict:
                                       lab.capture_depth(task_name)) for o in [task.original, *novel]}
         with clock.stage(f"{task_name}: erase", False) as stage:  # resumes at once when its key is unchanged
             stage["done"] = lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static",
-                                      cfg.fast_erase, cfg.device, cfg.erase_gripper_mjcf)
+                                      cfg.fast_erase, cfg.device, cfg.erase_gripper_mjcf, cfg.refine_one_view)
     data = {o: _novel_data(cfg, clock, task, d, o, models, errors) for o in novel}
     policies = _train_all(cfg, clock, task_name, d, data, errors)
     evals = _evaluate_all(cfg, clock, task, d, policies, novel, errors)
