@@ -118,7 +118,8 @@ class PolicyBenchConfig:
     refine_one_view: bool = True
     """Erase refines a held object's pose also over a hold the wrist camera sees from one pose (`erase
     --refine-one-view`); off: the pose chain's pose there. NeRF-Aug 18, 20, 11, 16, 17 of 20 off against 16, 20, 20,
-    19, 20 on (docs/benchmarks/policy_one_view_bench.md): place_in_chest's bottle, which slips in the pads, needs it."""
+    19, 20 on (docs/benchmarks/policy_one_view_bench.md), within the 9-20 of 20 that trainings of one policy on the
+    same place_in_chest data span (policy_s36_bench.md)."""
     augment_bench_json: Path | None = None
     """Optional OUT/augment_bench.json of `nerfaug bench augment`: its fidelity and time tables join the report."""
     strip_frames: int = 6
