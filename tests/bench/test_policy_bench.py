@@ -213,18 +213,24 @@ def test_table1_pools_the_per_novel_policies_and_keeps_the_method_order():
 
 
 def test_real_tiny_run_report_and_resume(tmp_path):
-    cfg = pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high",), objects=("yellow_book",),
+    cfg = pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high", "remove_object"),
+                               objects=("lift_up_high:yellow_book", "remove_object:popcorn"),
                                rows=("oracle", "default"), episodes=1, trials=1, policy_steps=5, policy_budget_s=0,
                                task_policy_steps=("lift_up_high:7",), task_cameras=("lift_up_high:wrist+static",),
                                threads=2)
     res = pb.run(cfg)
-    (t,) = res["tasks"]
-    assert "error" not in t and not t["errors"], t
-    assert (t["cameras"], t["policy_steps"]) == (["wrist", "static"], 7)
-    tm = res["timings"]  # the two policies trained at once (--train-workers 2): each timed within the group
-    assert tm["lift_up_high: train policies"]["seconds"] > 0
-    assert [tm[f"lift_up_high: train {k}"]["within"] for k in ("default", "oracle/yellow_book")] == [
-        "lift_up_high: train policies"] * 2
+    t, t2 = res["tasks"]
+    assert "error" not in t and not t["errors"] and "error" not in t2 and not t2["errors"], (t, t2)
+    assert (t["cameras"], t["policy_steps"], t2["cameras"], t2["policy_steps"]) == (["wrist", "static"], 7, ["wrist"], 5)
+    assert sorted(t2["policies"]) == ["default", "oracle/popcorn"] and sorted(t2["evals"]["default"]) == [
+        "butter", "popcorn"]
+    tm, pool = res["timings"], "lift_up_high+remove_object: train policies"  # both tasks' policies in one pool
+    assert tm[pool]["seconds"] > 0 and "lift_up_high: train policies" not in tm
+    assert [tm[f"{n}: train {k}"]["within"] for n, k in (("lift_up_high", "default"), ("lift_up_high",
+            "oracle/yellow_book"), ("remove_object", "default"), ("remove_object", "oracle/popcorn"))] == [pool] * 4
+    assert tm["remove_object: evaluate oracle_popcorn on popcorn"]["within"] == "lift_up_high+remove_object: evaluations"
+    pools = next(rows for title, (_, rows) in pr.time_tables(res).items() if title.startswith("Pools"))
+    assert [r[0] for r in pools] == [pool, "lift_up_high+remove_object: evaluations"]
     for (p,) in t["policies"].values():
         ck = json.loads((Path(p) / "config.json").read_text())
         assert ck["step"] == 7 and ck["spec"]["cameras"] == ["wrist", "static"]
@@ -243,12 +249,12 @@ def test_real_tiny_run_report_and_resume(tmp_path):
     page = (tmp_path / "pb" / "report.html").read_text()
     assert "<svg" in page and "Oracle (original + novel-object demos, mixed)" in page and "Table 3" in page
     again = pb.run(cfg)  # a rerun resumes: every stage cached, the same figures
-    assert again["tasks"][0]["evals"] == t["evals"]
+    assert [a["evals"] for a in again["tasks"]] == [t["evals"], t2["evals"]]
     assert all(v["cached"] for v in again["timings"].values())
     with pytest.raises(ValueError, match="other settings"):
         pb.run(pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high",), rows=("default",), episodes=2))
     # A second training seed joins the cells: seed 0's policy and evaluations are reused, seed 1's are new.
-    two = pb.run(dataclasses.replace(cfg, rows=("default",), policy_seeds=2))["tasks"][0]
+    two = pb.run(dataclasses.replace(cfg, tasks=("lift_up_high",), rows=("default",), policy_seeds=2))["tasks"][0]
     first, second = (Path(p) for p in two["policies"]["default"])
     assert first.name == "default" and second.name == "default_seed1"
     assert json.loads((second / "config.json").read_text())["provenance"]["train"]["seed"] == 1
@@ -320,12 +326,40 @@ def test_jobs_run_alongside_others_show_their_seconds_but_count_once(tmp_path):
     clock.record_within("t: train default", 99.0, True, "t: train policies")  # finished before: its figure stands
     rows = lab.StageClock(tmp_path / "timings.json").rows
     assert rows["t: train default"] == {"seconds": 50.0, "cached": True, "within": "t: train policies"}
-    assert pr._sum(rows, "t: train default", True) == "50.0*"  # the per-policy column shows its own seconds
+    assert pr._sum(rows, "t: train default") == "50.0*"  # the per-policy column shows its own seconds
     group = rows["t: train policies"]["seconds"]
-    assert 30.0 <= group < 31.0 and pr._sum(rows, "t: ") == f"{group:.1f}"  # the task total: the group's wall clock
+    assert 30.0 <= group < 31.0
     res = {"timings": rows, "tasks": [], "wall_s_this_run": 1.0, "config": {"train_workers": 2}}
     (title,) = [k for k in pr.time_tables(res) if k.startswith("All stages")]
     assert title.startswith(f"All stages: {group:.0f} s")
+
+
+def test_the_pool_takes_the_longest_jobs_first_and_keeps_ties_in_order():
+    assert pb.longest_first([1500, 6000, 1500, 5000, 6000]) == [1, 4, 3, 0, 2]
+    assert pb.longest_first([]) == []
+
+
+def test_pooled_tasks_show_their_own_seconds_and_the_pool_how_busy_it_kept_the_cores():
+    pool, ev = "a+b: train policies", "a+b: evaluations"
+    tm = {"a: record demos": {"seconds": 10.0, "cached": False}, "b: record demos": {"seconds": 4.0, "cached": False},
+          "a: erase": {"seconds": 6.0, "cached": False},
+          pool: {"seconds": 100.0, "cached": False}, ev: {"seconds": 30.0, "cached": True},
+          "a: train default": {"seconds": 90.0, "cached": False, "within": pool},
+          "b: train default": {"seconds": 60.0, "cached": False, "within": pool},
+          "b: train colour": {"seconds": 30.0, "cached": False, "within": pool},
+          "a: evaluate default on x": {"seconds": 40.0, "cached": True, "within": ev},
+          "b: evaluate default on y": {"seconds": 8.0, "cached": True, "within": ev}}
+    tasks = [{"task": n, "original": "x", "novel": [], "episodes": 2} for n in ("a", "b")]
+    res = {"timings": tm, "tasks": tasks, "wall_s_this_run": 1.0, "config": {"train_workers": 2, "eval_workers": 2}}
+    tables = pr.time_tables(res)
+    (t3,) = [rows for k, (_, rows) in tables.items() if "Table 3" in k]
+    # own seconds of a's and b's policies and cells; data stages: a 10 + 6, b 4 (the pools are not theirs)
+    assert [r[7:] for r in t3] == [["90.0", "40.0*", "16.0"], ["90.0", "8.0*", "4.0"]]
+    (pools,) = [rows for k, (_, rows) in tables.items() if k.startswith("Pools")]
+    # busy: 180 s of jobs over 100 s x 2 processes = 90%; 48 s over 30 s x 2 = 80%
+    assert pools == [[pool, "100.0", "180.0", "90%"], [ev, "30.0*", "48.0*", "80%"]]
+    (title,) = [k for k in tables if k.startswith("All stages")]
+    assert title.startswith("All stages: 150 s")  # 10 + 4 + 6 + the pools' 100 + 30: each job counted once
 
 
 def test_a_stage_can_correct_whether_it_was_cached(tmp_path):

@@ -29,6 +29,7 @@ import os
 import platform
 import shutil
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -301,33 +302,66 @@ def _seeded(key: str, seed: int) -> str:
     return key.replace("/", "_") + (f"_seed{seed}" if seed else "")
 
 
-def _train_all(cfg, clock, task_name: str, d: Path, data: dict, errors: dict) -> dict:
-    """{policy key: [path per training seed]} for every row; key = method, or method/novel for the per-novel rows."""
+def _policy_jobs(cfg, p: dict) -> list[tuple]:
+    """(task, key, seed, path, train_many job) of every row's policies of one prepared task; key = method, or
+    method/novel for the per-novel rows."""
+    name, d = p["task"].name, p["dir"]
     shared = [m for m in ("default", "colour") if m in cfg.rows]
     jobs = {m: ([d / "demos"], cfg.color_jitter if m == "colour" else 0.0) for m in shared}
-    for novel, per in data.items():
+    for novel, per in p["data"].items():
         for m, ds in per.items():
             if ds is not None:
                 jobs[f"{m}/{novel}"] = (([d / "demos"] if cfg.mix else []) + [Path(ds)], 0.0)
-    (steps, budget_s), todo = cfg.steps_for(task_name), []
+    (steps, budget_s), todo = cfg.steps_for(name), []
     for seed in range(cfg.policy_seeds):  # seed by seed: a run cut short leaves every row as many seeds
         for key, (datasets, jitter) in jobs.items():
-            p = d / "policies" / _seeded(key, seed)
-            todo.append((key, seed, p, (datasets, p, steps, budget_s, cfg.image_size, jitter, seed)))
-    state = [lab.policy_state(p) for _, _, p, _ in todo]  # (finished, seconds trained) before this run
-    group, workers = f"{task_name}: train policies", n_workers(cfg.train_workers, len(todo))
-    # A resumed group also counts its policies' earlier seconds, shared by the processes that trained them.
-    with clock.stage(group, all(done for done, _ in state), sum(s for _, s in state) / workers):
-        results = lab.train_many([job for *_, job in todo], cfg.device, workers, cfg.threads)
-    out: dict = {}
-    for (key, seed, p, _), (done, _), r in zip(todo, state, results):
-        name = key + (f" seed{seed}" if seed else "")
+            path = d / "policies" / _seeded(key, seed)
+            todo.append((name, key, seed, path, (datasets, path, steps, budget_s, cfg.image_size, jitter, seed)))
+    return todo
+
+
+def _group(prepared: list[dict], what: str) -> str:
+    """The stage name of one pool over the prepared tasks' jobs (one task: `TASK: what`)."""
+    return f"{'+'.join(p['task'].name for p in prepared)}: {what}"
+
+
+def _train_all(cfg, clock, prepared: list[dict]) -> None:
+    """Every task's policies in one pool (p["policies"] = {key: [(seed, path)]}), longest first: per task, the
+    last of its five trainings used to run alone on two threads (1.3x, not 2x) while the next task waited."""
+    todo = [j for p in prepared for j in _policy_jobs(cfg, p)]
+    order = longest_first([job[2] for *_, job in todo])
+    state = [lab.policy_state(j[3]) for j in todo]  # (finished, seconds trained) before this run
+    group, workers = _group(prepared, "train policies"), n_workers(cfg.train_workers, len(todo))
+    # A resumed pool also counts its policies' earlier seconds, shared by the processes that trained them.
+    with _stage(clock, group, all(done for done, _ in state), sum(s for _, s in state) / workers):
+        done_in_order = lab.train_many([todo[i][4] for i in order], cfg.device, workers, cfg.threads)
+    results = dict(zip(order, done_in_order))
+    by_task = {p["task"].name: p for p in prepared}
+    for p in prepared:
+        p["policies"] = {}
+    for i, (name, key, seed, path, _) in enumerate(todo):
+        p, r, label = by_task[name], results[i], key + (f" seed{seed}" if seed else "")
         if isinstance(r, Exception):
-            errors[name] = f"{type(r).__name__}: {r}"
+            p["errors"][label] = f"{type(r).__name__}: {r}"
             continue
-        clock.record_within(f"{task_name}: train {name}", lab.policy_state(p)[1], done, group)
-        out.setdefault(key, []).append((seed, r))
-    return out
+        clock.record_within(f"{name}: train {label}", lab.policy_state(path)[1], state[i][0], group)
+        p["policies"].setdefault(key, []).append((seed, r))
+
+
+def longest_first(costs: list[float]) -> list[int]:
+    """Job indices by cost, largest first, ties in the given order: two workers that each take the next job as
+    they free up then end within about the smallest job of each other (longest-processing-time scheduling)."""
+    return sorted(range(len(costs)), key=lambda i: -costs[i])
+
+
+@contextmanager
+def _stage(clock, name: str, done: bool, seconds_before: float = 0.0):
+    """clock.stage, except that a pool with nothing to do leaves no row (its tasks were pooled otherwise before)."""
+    if done and name not in clock.rows:
+        yield {"done": True}
+        return
+    with clock.stage(name, done, seconds_before) as found:
+        yield found
 
 
 def _summary(rs: list[dict], seeds: list[int]) -> dict:
@@ -337,37 +371,47 @@ def _summary(rs: list[dict], seeds: list[int]) -> dict:
             "per_training_seed": [int(r["successes"]) for r in rs]}
 
 
-def _evaluate_all(cfg, clock, task, d: Path, policies: dict, novel: list[str], errors: dict) -> dict:
-    """{policy key: {object: summary}}; the eval JSON's name carries the trial count, so a new --trials re-runs.
-    The evaluations still missing run in --eval-workers processes (each trial is single-threaded MuJoCo rendering
-    and a small policy, so two processes use two cores)."""
-    jobs = []
-    for key, seeded in policies.items():
+def _eval_jobs(cfg, p: dict) -> list[tuple]:
+    """(key, object, policy path, eval JSON, seed) of one task; the JSON's name carries the trial count, so a new
+    --trials re-runs."""
+    task, d, jobs = p["task"], p["dir"], []
+    for key, seeded in p["policies"].items():
         own = [task.original] * cfg.per_novel_original + [key.split("/", 1)[-1]]
-        for obj in ([task.original, *novel] if "/" not in key else own):
+        for obj in ([task.original, *p["novel"]] if "/" not in key else own):
             for seed, path in seeded:
                 jobs.append((key, obj, path, d / "evals" / f"{_seeded(key, seed)}__{obj}__n{cfg.trials}.json", seed))
-    todo = [j for j in jobs if not j[3].is_file()]
-    with clock.stage(f"{task.name}: evaluations", not todo):
-        _run_evals(cfg, task.name, todo, errors)
-    done: dict = {}
-    for key, obj, _, js, seed in jobs:
+    return jobs
+
+
+def _evaluate_all(cfg, clock, prepared: list[dict]) -> None:
+    """p["evals"] = {policy key: {object: summary}} of every task, the missing evaluations in one pool of
+    --eval-workers processes (a trial is single-threaded MuJoCo rendering and a small policy), the longest task's
+    first (failing trials run to the task's step limit)."""
+    jobs = [(p, j) for p in prepared for j in _eval_jobs(cfg, p)]
+    todo = [pj for pj in jobs if not pj[1][3].is_file()]
+    todo = [todo[i] for i in longest_first([p["task"].max_steps for p, _ in todo])]
+    group = _group(prepared, "evaluations")
+    with _stage(clock, group, not todo):
+        runs = [(path, p["task"].name, obj, cfg.trials, js) for p, (_, obj, path, js, _) in todo]
+        for (p, (key, obj, *_)), r in zip(todo, lab.evaluate_many(runs, cfg.device, cfg.eval_workers, cfg.threads)):
+            if isinstance(r, Exception):
+                p["errors"][f"eval {key} on {obj}"] = f"{type(r).__name__}: {r}"
+    ran, by_task, done = {js for _, (*_, js, _) in todo}, {p["task"].name: p for p in prepared}, {}
+    for p, (key, obj, _, js, seed) in jobs:
         if js.is_file():
-            done.setdefault((key, obj), []).append((seed, json.loads(js.read_text())))
-    evals = {}
-    for (key, obj), rs in done.items():
-        evals.setdefault(key, {})[obj] = _summary([r for _, r in rs], [s for s, _ in rs])
-    return evals
+            r, name = json.loads(js.read_text()), p["task"].name
+            row = f"{name}: evaluate {_seeded(key, seed)} on {obj}"
+            if js in ran or row in clock.rows:  # one made before pools (a per-task evaluations stage) gets none
+                clock.record_within(row, float(r.get("seconds") or 0.0), js not in ran, group)
+            done.setdefault((name, key, obj), []).append((seed, r))
+    for p in prepared:
+        p["evals"] = {}
+    for (name, key, obj), rs in done.items():
+        by_task[name]["evals"].setdefault(key, {})[obj] = _summary([r for _, r in rs], [s for s, _ in rs])
 
 
-def _run_evals(cfg, task: str, todo: list, errors: dict) -> None:
-    jobs = [(path, task, obj, cfg.trials, js) for _, obj, path, js, _ in todo]
-    for (key, obj, *_), r in zip(todo, lab.evaluate_many(jobs, cfg.device, cfg.eval_workers, cfg.threads)):
-        if isinstance(r, Exception):
-            errors[f"eval {key} on {obj}"] = f"{type(r).__name__}: {r}"
-
-
-def _run_task(cfg, clock, task_name: str) -> dict:
+def _prepare_task(cfg, clock, task_name: str) -> dict:
+    """The data stages of one task: demos, object NeRFs, erase, and the per-novel datasets the rows need."""
     from nerfaug.sim.tasks import get_task
 
     task, d, novel, errors = get_task(task_name), cfg.out / task_name, cfg.novel_for(task_name), {}
@@ -381,13 +425,17 @@ def _run_task(cfg, clock, task_name: str) -> dict:
             stage["done"] = lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static",
                                       cfg.fast_erase, cfg.device, cfg.erase_gripper_mjcf, cfg.refine_one_view)
     data = {o: _novel_data(cfg, clock, task, d, o, models, errors) for o in novel}
-    policies = _train_all(cfg, clock, task_name, d, data, errors)
-    evals = _evaluate_all(cfg, clock, task, d, policies, novel, errors)
-    pictures = {o: _try(errors, f"strip {o}", lambda: _strip(cfg, d, o, data[o])) for o in novel}
-    return {"task": task_name, "original": task.original, "novel": novel, "static": task.swap_role == "static",
-            "episodes": _n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task_name)),
-            "policy_steps": cfg.steps_for(task_name)[0], "policies": {k: [str(p) for _, p in v] for k, v in policies.items()},
-            "evals": evals, "errors": errors, "pictures": {o: p for o, p in pictures.items() if p}}
+    return {"task": task, "dir": d, "novel": novel, "data": data, "errors": errors}
+
+
+def _task_result(cfg, p: dict) -> dict:
+    task, d, novel, errors = p["task"], p["dir"], p["novel"], p["errors"]
+    pictures = {o: _try(errors, f"strip {o}", lambda: _strip(cfg, d, o, p["data"][o])) for o in novel}
+    return {"task": task.name, "original": task.original, "novel": novel, "static": task.swap_role == "static",
+            "episodes": _n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task.name)),
+            "policy_steps": cfg.steps_for(task.name)[0],
+            "policies": {k: [str(path) for _, path in v] for k, v in p["policies"].items()},
+            "evals": p["evals"], "errors": errors, "pictures": {o: pic for o, pic in pictures.items() if pic}}
 
 
 def _strip(cfg, d: Path, novel: str, data: dict) -> dict:
@@ -420,14 +468,20 @@ def run(cfg: Annotated[PolicyBenchConfig, tyro.conf.OmitArgPrefixes]) -> dict:
     torch.set_num_threads(cfg.threads or max(1, os.cpu_count() or 1))
     cfg.out.mkdir(parents=True, exist_ok=True)
     _check_settings(cfg)
-    t0, clock, tasks = time.perf_counter(), lab.StageClock(cfg.out / "timings.json"), []
-    for t in cfg.tasks:
+    t0, clock = time.perf_counter(), lab.StageClock(cfg.out / "timings.json")
+    prepared, failed = [], {}
+    for t in cfg.tasks:  # every task's data first, so that one pool trains all their policies, another evaluates
         try:
-            tasks.append(_run_task(cfg, clock, t))
+            prepared.append(_prepare_task(cfg, clock, t))
         except Exception as e:  # one task's failure must not hide the others' figures: report it, go on
             import traceback
 
-            tasks.append({"task": t, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
+            failed[t] = {"task": t, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
+    if prepared:
+        _train_all(cfg, clock, prepared)
+        _evaluate_all(cfg, clock, prepared)
+    done = {p["task"].name: _task_result(cfg, p) for p in prepared}
+    tasks = [done.get(t) or failed[t] for t in cfg.tasks]
     res = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(cfg).items()},
            "labels": {m: label(m, cfg) for m in METHODS}, "command": _command(cfg),
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import html
 import json
+import os
 from pathlib import Path
 
 from nerfaug.bench import lab, report
@@ -65,37 +66,61 @@ def _s(timings: dict, key: str) -> str:
     return "-" if r is None else f"{r['seconds']:.1f}{'*' if r.get('cached') else ''}"
 
 
-def _sum(timings: dict, prefix: str, exact: bool = False) -> str:
-    """Seconds of the stages named `prefix...` (exact: `prefix` itself and its `prefix seedK` policies), summed;
-    a prefix sum leaves out the jobs timed `within` a stage that ran them alongside others (that stage counts)."""
-    rs = [r for k, r in timings.items() if k.startswith(prefix) and
-          ((k == prefix or k.startswith(prefix + " seed")) if exact else "within" not in r)]
+def _sum(timings: dict, name: str) -> str:
+    """Seconds of the stage `name` and of its `name seedK` policies (--policy-seeds), summed."""
+    return _fmt([r for k, r in timings.items() if k == name or k.startswith(name + " seed")])
+
+
+def _fmt(rs: list[dict]) -> str:
     return f"{sum(r['seconds'] for r in rs):.1f}{'*' if all(r.get('cached') for r in rs) else ''}" if rs else "-"
+
+
+def _own(timings: dict, prefix: str) -> list[dict]:
+    """The rows named `prefix...` of jobs timed within a pool (their own seconds, not the pool's wall clock)."""
+    return [r for k, r in timings.items() if k.startswith(prefix) and "within" in r]
+
+
+POOLS = (": train policies", ": evaluations")  # a pool's stage: its jobs are timed `within` it
 
 
 def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     tm, t3, t2 = res["timings"], [], []
     for t in (t for t in res["tasks"] if "error" not in t):
         n, o0 = t["task"], t["original"]
+        evals = _own(tm, f"{n}: evaluate ") or [tm[k] for k in (f"{n}: evaluations",) if k in tm]  # older runs: wall
+        data = [r for k, r in tm.items() if k.startswith(f"{n}: ") and "within" not in r and not k.endswith(POOLS)]
         t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), _s(tm, f"NeRF {o0}"), _s(tm, f"{n}: erase"),
-                   _sum(tm, f"{n}: train default", True), _sum(tm, f"{n}: train colour", True),
-                   _s(tm, f"{n}: train policies"), _sum(tm, f"{n}: eval"),
-                   _sum(tm, f"{n}: ")])
+                   _sum(tm, f"{n}: train default"), _sum(tm, f"{n}: train colour"),
+                   _fmt(_own(tm, f"{n}: train ")), _fmt(evals), _fmt(data)])
         for o in t["novel"]:
             t2.append([n, o, _s(tm, f"capture {o}"), _s(tm, f"NeRF {o}"), _s(tm, f"{n}: augment {o}"),
                        _s(tm, f"{n}: paste2d {o}"), _s(tm, f"{n}: record oracle {o}"),
-                       *(_sum(tm, f"{n}: train {m}/{o}", True) for m in PER_NOVEL)])
+                       *(_sum(tm, f"{n}: train {m}/{o}") for m in PER_NOVEL)])
     total = sum(r["seconds"] for r in tm.values() if "within" not in r)
+    pools = []
+    for k, r in tm.items():
+        if k.endswith(POOLS) and "within" not in r:
+            jobs = [j for j in tm.values() if j.get("within") == k]
+            busy = sum(j["seconds"] for j in jobs) / max(r["seconds"], 1e-9) / _workers(k, res["config"])
+            pools.append([k, _fmt([r]), _fmt(jobs), f"{busy:.0%}" if jobs else "-"])  # "-": jobs timed before pools
     return {
         "Time per task, the layout of the paper's Table 3 (seconds on this machine; * = cached this run)": (
             ["task", "demos", "record demos", "NeRF original", "erase", "train Default", "train Colour",
-             f"train all policies ({res['config'].get('train_workers', 1)} at once, wall)", "all evaluations", "task total (w/o shared objects)"], t3),
+             "train all its policies (each one's s, summed)", "its evaluations (each cell's s, summed)",
+             "its data stages (wall)"], t3),
         "Time per novel object, the layout of the paper's Table 2 (seconds; * = cached this run)": (
             ["task", "novel", "capture", "NeRF", "augment (render + composite)", "2D paste", "Oracle demos",
              "train NeRF-Aug", "train 2D paste", "train Oracle"], t2),
+        "Pools: the policies and evaluations of the tasks named, run together (seconds; busy = the jobs' own seconds "
+        "over the pool's wall clock times its processes)": (["pool", "wall", "jobs' own seconds", "busy"], pools),
         f"All stages: {total:.0f} s as first computed; this run {res['wall_s_this_run']:.0f} s wall": (
             ["stage", "seconds", ""], [[k, v["seconds"], lab.stage_flags(v)] for k, v in tm.items()]),
     }
+
+
+def _workers(pool: str, c: dict) -> int:
+    n = c.get("train_workers" if pool.endswith(POOLS[0]) else "eval_workers", 1)
+    return n or min(os.cpu_count() or 1, 8)
 
 
 def fidelity_tables(path: Path | None) -> dict | None:
@@ -188,7 +213,7 @@ def print_summary(res: dict) -> None:
 
     rows, labels = tuple(res["config"]["rows"]), res["labels"]
     tabs = {f"{t['task']}: success": table1(t, rows, labels) for t in res["tasks"] if "error" not in t}
-    con = report.print_tables({**tabs, **dict(list(time_tables(res).items())[:2])})  # all stages: in the files
+    con = report.print_tables({**tabs, **dict(list(time_tables(res).items())[:3])})  # all stages: in the files
     for t in res["tasks"]:
         if "error" in t:
             con.print(f"[red]{t['task']} failed:[/] {t['error']}\n{t['traceback']}")
