@@ -254,7 +254,14 @@ def test_real_tiny_run_report_and_resume(tmp_path):
     with pytest.raises(ValueError, match="other settings"):
         pb.run(pb.PolicyBenchConfig(out=tmp_path / "pb", tasks=("lift_up_high",), rows=("default",), episodes=2))
     # A second training seed joins the cells: seed 0's policy and evaluations are reused, seed 1's are new.
-    two = pb.run(dataclasses.replace(cfg, tasks=("lift_up_high",), rows=("default",), policy_seeds=2))["tasks"][0]
+    ck = tmp_path / "pb" / "lift_up_high" / "policies" / "default" / "config.json"
+    c = json.loads(ck.read_text())
+    c["provenance"].update(train_seconds=1e4, seconds_trained=1e4)  # as if trained for hours, in the first pool
+    ck.write_text(json.dumps(c))
+    res2 = pb.run(dataclasses.replace(cfg, tasks=("lift_up_high",), rows=("default",), policy_seeds=2))
+    two = res2["tasks"][0]
+    # the new pool is timed by what it trained: seed 0's hours count in the pool that trained it, not again here
+    assert res2["timings"]["lift_up_high: train policies"]["seconds"] <= res2["wall_s_this_run"]
     first, second = (Path(p) for p in two["policies"]["default"])
     assert first.name == "default" and second.name == "default_seed1"
     assert json.loads((second / "config.json").read_text())["provenance"]["train"]["seed"] == 1
@@ -334,9 +341,10 @@ def test_jobs_run_alongside_others_show_their_seconds_but_count_once(tmp_path):
     assert title.startswith(f"All stages: {group:.0f} s")
 
 
-def test_the_pool_takes_the_longest_jobs_first_and_keeps_ties_in_order():
-    assert pb.longest_first([1500, 6000, 1500, 5000, 6000]) == [1, 4, 3, 0, 2]
-    assert pb.longest_first([]) == []
+def test_the_pool_takes_seed_by_seed_the_longest_jobs_first_and_keeps_ties_in_order():
+    assert pb.pool_order([0, 0, 0, 0, 0], [1500, 6000, 1500, 5000, 6000]) == [1, 4, 3, 0, 2]
+    assert pb.pool_order([0, 1, 0, 1], [1500, 6000, 3000, 1500]) == [2, 0, 1, 3]
+    assert pb.pool_order([], []) == []
 
 
 def test_pooled_tasks_show_their_own_seconds_and_the_pool_how_busy_it_kept_the_cores():

@@ -16,8 +16,10 @@ With --policy-seeds K every row trains K policies (training seeds 0..K-1) and ea
 one task the training seed alone moved a Default policy from 4/20 to 17/20 (docs/benchmarks/policy_cook_bench.md),
 a spread one policy's Wilson interval does not cover.
 
-Every stage (demos, captures, NeRFs, erase, augment, paste, oracle demos, policies, evaluations) is cached under
---out and a rerun resumes; OUT/settings.json refuses a rerun whose settings would mix products made differently.
+The data stages run task by task; then one pool of processes trains every task's policies and another evaluates
+them, the longest first, so that the cores stay busy to the end. Every stage (demos, captures, NeRFs, erase, augment,
+paste, oracle demos, policies, evaluations) is cached under --out and a rerun resumes; OUT/settings.json refuses a
+rerun whose settings would mix products made differently.
 Reproduce: `nerfaug bench policy --out runs/bench/policy` (all five tasks) or `nerfaug bench policy --quick`.
 """
 
@@ -313,11 +315,15 @@ def _policy_jobs(cfg, p: dict) -> list[tuple]:
             if ds is not None:
                 jobs[f"{m}/{novel}"] = (([d / "demos"] if cfg.mix else []) + [Path(ds)], 0.0)
     (steps, budget_s), todo = cfg.steps_for(name), []
-    for seed in range(cfg.policy_seeds):  # seed by seed: a run cut short leaves every row as many seeds
+    for seed in range(cfg.policy_seeds):
         for key, (datasets, jitter) in jobs.items():
             path = d / "policies" / _seeded(key, seed)
             todo.append((name, key, seed, path, (datasets, path, steps, budget_s, cfg.image_size, jitter, seed)))
     return todo
+
+
+def _label(key: str, seed: int) -> str:
+    return key + (f" seed{seed}" if seed else "")
 
 
 def _group(prepared: list[dict], what: str) -> str:
@@ -329,29 +335,33 @@ def _train_all(cfg, clock, prepared: list[dict]) -> None:
     """Every task's policies in one pool (p["policies"] = {key: [(seed, path)]}), longest first: per task, the
     last of its five trainings used to run alone on two threads (1.3x, not 2x) while the next task waited."""
     todo = [j for p in prepared for j in _policy_jobs(cfg, p)]
-    order = longest_first([job[2] for *_, job in todo])
+    order = pool_order([j[2] for j in todo], [job[2] for *_, job in todo])
     state = [lab.policy_state(j[3]) for j in todo]  # (finished, seconds trained) before this run
     group, workers = _group(prepared, "train policies"), n_workers(cfg.train_workers, len(todo))
-    # A resumed pool also counts its policies' earlier seconds, shared by the processes that trained them.
-    with _stage(clock, group, all(done for done, _ in state), sum(s for _, s in state) / workers):
+    # A resumed pool also counts its policies' earlier seconds, shared by the processes that trained them; not
+    # those of policies timed within another pool (of the tasks of an earlier run, which counts them).
+    mine = [s for (name, key, seed, *_), (_, s) in zip(todo, state)
+            if clock.rows.get(f"{name}: train {_label(key, seed)}", {}).get("within", group) == group]
+    with _stage(clock, group, all(done for done, _ in state), sum(mine) / workers):
         done_in_order = lab.train_many([todo[i][4] for i in order], cfg.device, workers, cfg.threads)
     results = dict(zip(order, done_in_order))
     by_task = {p["task"].name: p for p in prepared}
     for p in prepared:
         p["policies"] = {}
     for i, (name, key, seed, path, _) in enumerate(todo):
-        p, r, label = by_task[name], results[i], key + (f" seed{seed}" if seed else "")
+        p, r = by_task[name], results[i]
         if isinstance(r, Exception):
-            p["errors"][label] = f"{type(r).__name__}: {r}"
+            p["errors"][_label(key, seed)] = f"{type(r).__name__}: {r}"
             continue
-        clock.record_within(f"{name}: train {label}", lab.policy_state(path)[1], state[i][0], group)
+        clock.record_within(f"{name}: train {_label(key, seed)}", lab.policy_state(path)[1], state[i][0], group)
         p["policies"].setdefault(key, []).append((seed, r))
 
 
-def longest_first(costs: list[float]) -> list[int]:
-    """Job indices by cost, largest first, ties in the given order: two workers that each take the next job as
-    they free up then end within about the smallest job of each other (longest-processing-time scheduling)."""
-    return sorted(range(len(costs)), key=lambda i: -costs[i])
+def pool_order(seeds: list[int], costs: list[float]) -> list[int]:
+    """Job indices training seed by seed (a run cut short leaves every row as many seeds), within a seed the
+    costliest first, ties in the given order: workers that each take the next job as they free up then end within
+    about the cheapest job of each other (longest-processing-time scheduling)."""
+    return sorted(range(len(costs)), key=lambda i: (seeds[i], -costs[i]))
 
 
 @contextmanager
@@ -389,7 +399,7 @@ def _evaluate_all(cfg, clock, prepared: list[dict]) -> None:
     first (failing trials run to the task's step limit)."""
     jobs = [(p, j) for p in prepared for j in _eval_jobs(cfg, p)]
     todo = [pj for pj in jobs if not pj[1][3].is_file()]
-    todo = [todo[i] for i in longest_first([p["task"].max_steps for p, _ in todo])]
+    todo = [todo[i] for i in pool_order([j[4] for _, j in todo], [p["task"].max_steps for p, _ in todo])]
     group = _group(prepared, "evaluations")
     with _stage(clock, group, not todo):
         runs = [(path, p["task"].name, obj, cfg.trials, js) for p, (_, obj, path, js, _) in todo]
