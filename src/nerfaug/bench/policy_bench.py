@@ -132,11 +132,12 @@ class PolicyBenchConfig:
     threads: int = 0
     """Torch CPU threads for training and evaluation (0: all cores; split between --eval-workers)."""
     train_workers: int = 2
-    """Policies trained at once in this many processes, the threads split between them (0: one per CPU core). On
-    2 cores two 1-thread trainings make 1.3x the steps of one 2-thread training; each policy's own seconds, and
-    so the share of --policy-budget-s it uses, grow (1.0-2.2x in the five-task run, docs/benchmarks/policy_bench.md)."""
+    """Policies trained at once (all tasks' in one pool) in this many processes, the threads split between them
+    (0: one per CPU core). On 2 cores two 1-thread trainings make 1.3x the steps of one 2-thread training; each
+    policy's own seconds, and so the share of --policy-budget-s it uses, grow (1.0-2.2x in the five-task run,
+    docs/benchmarks/policy_bench.md)."""
     eval_workers: int = 2
-    """Evaluations run in this many processes at once (0: one per CPU core)."""
+    """Evaluations run in this many processes at once, all tasks' in one pool (0: one per CPU core)."""
     seed: int = 0
     """First recording seed (original and Oracle demos share it: the same initial scenes)."""
     quick: bool = False
