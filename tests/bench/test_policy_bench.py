@@ -356,18 +356,19 @@ def test_pooled_tasks_show_their_own_seconds_and_the_pool_how_busy_it_kept_the_c
           "b: train default": {"seconds": 60.0, "cached": False, "within": pool},
           "b: train colour": {"seconds": 30.0, "cached": False, "within": pool},
           "a: evaluate default on x": {"seconds": 40.0, "cached": True, "within": ev},
-          "b: evaluate default on y": {"seconds": 8.0, "cached": True, "within": ev}}
+          "b: evaluate default on y": {"seconds": 8.0, "cached": True, "within": ev},
+          "a: evaluations": {"seconds": 12.0, "cached": True}}  # a's cells of an earlier run, before pools
     tasks = [{"task": n, "original": "x", "novel": [], "episodes": 2} for n in ("a", "b")]
     res = {"timings": tm, "tasks": tasks, "wall_s_this_run": 1.0, "config": {"train_workers": 2, "eval_workers": 2}}
     tables = pr.time_tables(res)
     (t3,) = [rows for k, (_, rows) in tables.items() if "Table 3" in k]
     # own seconds of a's and b's policies and cells; data stages: a 10 + 6, b 4 (the pools are not theirs)
-    assert [r[7:] for r in t3] == [["90.0", "40.0*", "16.0"], ["90.0", "8.0*", "4.0"]]
+    assert [r[7:] for r in t3] == [["90.0", "40.0* + 12.0* (its pool's wall)", "16.0"], ["90.0", "8.0*", "4.0"]]
     (pools,) = [rows for k, (_, rows) in tables.items() if k.startswith("Pools")]
-    # busy: 180 s of jobs over 100 s x 2 processes = 90%; 48 s over 30 s x 2 = 80%
-    assert pools == [[pool, "100.0", "180.0", "90%"], [ev, "30.0*", "48.0*", "80%"]]
+    # busy: 180 s of jobs over 100 s x 2 processes = 90%; 48 s over 30 s x 2 = 80%; the old pool's jobs untimed
+    assert pools == [[pool, "100.0", "180.0", "90%"], [ev, "30.0*", "48.0*", "80%"], ["a: evaluations", "12.0*", "-", "-"]]
     (title,) = [k for k in tables if k.startswith("All stages")]
-    assert title.startswith("All stages: 150 s")  # 10 + 4 + 6 + the pools' 100 + 30: each job counted once
+    assert title.startswith("All stages: 162 s")  # 10 + 4 + 6 + the pools' 100 + 30 + 12: each job counted once
 
 
 def test_a_stage_can_correct_whether_it_was_cached(tmp_path):

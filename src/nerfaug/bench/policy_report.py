@@ -87,11 +87,13 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     tm, t3, t2 = res["timings"], [], []
     for t in (t for t in res["tasks"] if "error" not in t):
         n, o0 = t["task"], t["original"]
-        evals = _own(tm, f"{n}: evaluate ") or [tm[k] for k in (f"{n}: evaluations",) if k in tm]  # older runs: wall
+        # cells evaluated before pools were timed only as their task's pool: its wall clock, marked so
+        evals = " + ".join([_fmt(_own(tm, f"{n}: evaluate "))] * bool(_own(tm, f"{n}: evaluate ")) +
+                           [f"{_s(tm, k)} (its pool's wall)" for k in (f"{n}: evaluations",) if k in tm]) or "-"
         data = [r for k, r in tm.items() if k.startswith(f"{n}: ") and "within" not in r and not k.endswith(POOLS)]
         t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), _s(tm, f"NeRF {o0}"), _s(tm, f"{n}: erase"),
                    _sum(tm, f"{n}: train default"), _sum(tm, f"{n}: train colour"),
-                   _fmt(_own(tm, f"{n}: train ")), _fmt(evals), _fmt(data)])
+                   _fmt(_own(tm, f"{n}: train ")), evals, _fmt(data)])
         for o in t["novel"]:
             t2.append([n, o, _s(tm, f"capture {o}"), _s(tm, f"NeRF {o}"), _s(tm, f"{n}: augment {o}"),
                        _s(tm, f"{n}: paste2d {o}"), _s(tm, f"{n}: record oracle {o}"),
