@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import html
 import json
-import os
 from pathlib import Path
 
 from nerfaug.bench import lab, report
+from nerfaug.workers import n_workers
 
 METHODS = ("default", "nerfaug", "paste2d", "colour", "oracle")
 PER_NOVEL = ("nerfaug", "paste2d", "oracle")  # one policy per novel object; the others one per task
@@ -87,13 +87,14 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     tm, t3, t2 = res["timings"], [], []
     for t in (t for t in res["tasks"] if "error" not in t):
         n, o0 = t["task"], t["original"]
-        # cells evaluated before pools were timed only as their task's pool: its wall clock, marked so
-        evals = " + ".join([_fmt(_own(tm, f"{n}: evaluate "))] * bool(_own(tm, f"{n}: evaluate ")) +
-                           [f"{_s(tm, k)} (its pool's wall)" for k in (f"{n}: evaluations",) if k in tm]) or "-"
+        cells = _own(tm, f"{n}: evaluate ")
+        evals = [_fmt(cells)] if cells else []
+        if f"{n}: evaluations" in tm:  # cells evaluated before pools: timed only as their task's own pool
+            evals.append(f"{_s(tm, f'{n}: evaluations')} (its pool's wall)")
         data = [r for k, r in tm.items() if k.startswith(f"{n}: ") and "within" not in r and not k.endswith(POOLS)]
         t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), _s(tm, f"NeRF {o0}"), _s(tm, f"{n}: erase"),
                    _sum(tm, f"{n}: train default"), _sum(tm, f"{n}: train colour"),
-                   _fmt(_own(tm, f"{n}: train ")), evals, _fmt(data)])
+                   _fmt(_own(tm, f"{n}: train ")), " + ".join(evals) or "-", _fmt(data)])
         for o in t["novel"]:
             t2.append([n, o, _s(tm, f"capture {o}"), _s(tm, f"NeRF {o}"), _s(tm, f"{n}: augment {o}"),
                        _s(tm, f"{n}: paste2d {o}"), _s(tm, f"{n}: record oracle {o}"),
@@ -103,7 +104,9 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
     for k, r in tm.items():
         if k.endswith(POOLS) and "within" not in r:
             jobs = [j for j in tm.values() if j.get("within") == k]
-            busy = sum(j["seconds"] for j in jobs) / max(r["seconds"], 1e-9) / _workers(k, res["config"])
+            workers = n_workers(res["config"].get("train_workers" if k.endswith(POOLS[0]) else "eval_workers", 1),
+                                len(jobs))
+            busy = sum(j["seconds"] for j in jobs) / max(r["seconds"], 1e-9) / workers
             pools.append([k, _fmt([r]), _fmt(jobs), f"{busy:.0%}" if jobs else "-"])  # "-": jobs timed before pools
     return {
         "Time per task, the layout of the paper's Table 3 (seconds on this machine; * = cached this run)": (
@@ -118,11 +121,6 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
         f"All stages: {total:.0f} s as first computed; this run {res['wall_s_this_run']:.0f} s wall": (
             ["stage", "seconds", ""], [[k, v["seconds"], lab.stage_flags(v)] for k, v in tm.items()]),
     }
-
-
-def _workers(pool: str, c: dict) -> int:
-    n = c.get("train_workers" if pool.endswith(POOLS[0]) else "eval_workers", 1)
-    return n or min(os.cpu_count() or 1, 8)
 
 
 def fidelity_tables(path: Path | None) -> dict | None:
