@@ -322,6 +322,9 @@ def test_a_resumed_stage_is_timed_with_what_its_earlier_runs_spent(tmp_path):
         pass
     again = lab.StageClock(tmp_path / "timings.json").rows["train default"]
     assert 100.0 <= again["seconds"] < 101.0 and again["cached"]
+    with clock.stage("a+b: train policies", True):  # found done, never timed here (its jobs were, elsewhere)
+        pass
+    assert "a+b: train policies" not in lab.StageClock(tmp_path / "timings.json").rows
 
 
 def test_jobs_run_alongside_others_show_their_seconds_but_count_once(tmp_path):

@@ -28,12 +28,16 @@ class StageClock:
     @contextmanager
     def stage(self, name: str, done: bool, seconds_before: float = 0.0):
         """`seconds_before`: what earlier, interrupted runs of a resumable stage spent (a policy's checkpoint
-        saved mid-training knows it), added so a resumed stage is not timed by its last part alone."""
+        saved mid-training knows it), added so a resumed stage is not timed by its last part alone. A stage found
+        done that has no row gets none: its time is not known here (e.g. a pool of tasks whose jobs earlier runs
+        made, each timed within its own pool)."""
         t0 = time.perf_counter()
         found = {"done": bool(done)}
         yield found  # the stage may correct `done` once it knows (an erase whose inputs changed reruns)
         done = found["done"]
-        if done and name in self.rows:
+        if done and name not in self.rows:
+            return
+        if done:
             self.rows[name] = {**self.rows[name], "cached": True}
         else:
             self.rows[name] = {"seconds": round(seconds_before + time.perf_counter() - t0, 2), "cached": bool(done)}

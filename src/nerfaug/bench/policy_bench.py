@@ -31,7 +31,6 @@ import os
 import platform
 import shutil
 import time
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -343,7 +342,7 @@ def _train_all(cfg, clock, prepared: list[dict]) -> None:
     # those of policies timed within another pool (of the tasks of an earlier run, which counts them).
     mine = [s for (name, key, seed, *_), (_, s) in zip(todo, state)
             if clock.rows.get(f"{name}: train {_label(key, seed)}", {}).get("within", group) == group]
-    with _stage(clock, group, all(done for done, _ in state), sum(mine) / workers):
+    with clock.stage(group, all(done for done, _ in state), sum(mine) / workers):
         done_in_order = lab.train_many([todo[i][4] for i in order], cfg.device, workers, cfg.threads)
     results = dict(zip(order, done_in_order))
     by_task = {p["task"].name: p for p in prepared}
@@ -363,16 +362,6 @@ def pool_order(seeds: list[int], costs: list[float]) -> list[int]:
     costliest first, ties in the given order: workers that each take the next job as they free up then end within
     about the cheapest job of each other (longest-processing-time scheduling)."""
     return sorted(range(len(costs)), key=lambda i: (seeds[i], -costs[i]))
-
-
-@contextmanager
-def _stage(clock, name: str, done: bool, seconds_before: float = 0.0):
-    """clock.stage, except that a pool with nothing to do leaves no row (its tasks were pooled otherwise before)."""
-    if done and name not in clock.rows:
-        yield {"done": True}
-        return
-    with clock.stage(name, done, seconds_before) as found:
-        yield found
 
 
 def _summary(rs: list[dict], seeds: list[int]) -> dict:
@@ -402,7 +391,7 @@ def _evaluate_all(cfg, clock, prepared: list[dict]) -> None:
     todo = [pj for pj in jobs if not pj[1][3].is_file()]
     todo = [todo[i] for i in pool_order([j[4] for _, j in todo], [p["task"].max_steps for p, _ in todo])]
     group = _group(prepared, "evaluations")
-    with _stage(clock, group, not todo):
+    with clock.stage(group, not todo):
         runs = [(path, p["task"].name, obj, cfg.trials, js) for p, (_, obj, path, js, _) in todo]
         for (p, (key, obj, *_)), r in zip(todo, lab.evaluate_many(runs, cfg.device, cfg.eval_workers, cfg.threads)):
             if isinstance(r, Exception):
