@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from nerfaug.augment.fingers import (SURFACE_TAU, moved, novel_opening, pad_contact_width_m, points_width_m, refit,
-                                    solid_points, square_to_pads)
+                                    solid_points, square_to_pads, whole_gripper)
 from nerfaug.augment.render import RenderOptions, _square_to_pads
 from nerfaug.geometry.pose_chain import GraspEvent
 from nerfaug.geometry.se3 import make_T, rot_z
@@ -164,3 +164,13 @@ def test_a_fingers_edge_that_stays_put_keeps_the_demos_pixels():
     assert left[0, 3:, 2].all() and left[0, 3:, 1].all()  # the column it leaves and the old rim beside it
     assert redraw[0, 3:, 8].all() and redraw[0, 3:, 7].all()  # the column it comes to, and the new edge's rim
     assert not (left & new).any()
+
+
+def test_the_whole_gripper_occludes_at_its_depth_and_the_still_scene_stays_in_front():
+    occ = np.array([[[255, 255, 0, 0]]], np.uint8)  # (0) the still scene (depth 0), (1) a finger before the original
+    depth = np.array([[[0.0, 0.10, 0.0, 0.0]]], np.float32)
+    mask = np.array([[[True, True, True, False]]])  # the render: over the scene's pixel, the finger, the palm beside
+    rdepth = np.array([[[0.2, 0.11, 0.12, 0.0]]], np.float32)
+    o, d = whole_gripper(occ, depth, mask, rdepth)
+    np.testing.assert_array_equal(o[0], [[255, 255, 255, 0]])
+    np.testing.assert_allclose(d[0], [[0.0, 0.11, 0.12, 0.0]])

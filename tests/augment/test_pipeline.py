@@ -181,7 +181,7 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
     assert fit.meta.extra["provenance"]["gripper_mjcf"]["path"] == str(xml.resolve())
     m, cam = ObjectModel.load(model), fit.meta.cameras[0]
     r = GripperRenderer(GripperMJCF(xml), cam.name, cam.intrinsics, cam.T_gripper_cam)
-    moved = 0
+    moved = kept = 0
     for i in fit.indices:
         ep, a, b, entry = DatasetReader(demos).load(i), plain.load(i), fit.load(i), EraseCache(cache).load(i)
         w_new = Fg.novel_opening(ep.gripper_opening, entry["grasp_events"], ep.T_world_gripper, entry["T_world_obj"],
@@ -199,7 +199,13 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
         assert shown.sum() > 50
         np.testing.assert_array_equal(b.frames["wrist"][ts][shown], rgb[shown])
         assert (b.frames["wrist"][ts] != a.frames["wrist"][ts]).any(axis=-1).mean() > 0.01
+        # the rest of the gripper (palm, a finger's rim on it) keeps the demo's pixels: no hole filled there
+        grip = r.render(ep.T_world_gripper[ts], w_new[ts], colour=False, depth=False, whole=True)[0]
+        keep = grip & ~mask & (b.extras["mask_novel_wrist"][ts] == 0) & (a.extras["mask_novel_wrist"][ts] == 0)
+        kept += int(keep.sum())
+        np.testing.assert_array_equal(b.frames["wrist"][ts][keep], a.frames["wrist"][ts][keep])
     assert moved > 10  # the sliver is narrower than the orange juice: the fingers close further in every grasp
+    assert kept > 100
     r.close()
 
 
@@ -338,3 +344,51 @@ def test_an_erase_cache_whose_original_model_is_gone_says_so(lab, tmp_path):
         res = run_augment(_cfg(root, demos, model, moved, out="gone", gripper_mjcf=xml, pad_half_xz_m=PADS,
                                workers=1))[0]
     assert res["episodes_written"] == 2
+
+
+def test_the_whole_gripper_hides_the_novel_object_where_it_is_nearer(lab):
+    """Erase's occluders are what stands in front of the original; with the MJCF every gripper pixel nearer than
+    the novel object hides it too. Here the cache's occluders are emptied and the object is set 5 cm behind a
+    gripper pixel (rigid to the wrist camera), so only the gripper's render can hide it: without the MJCF it is
+    drawn over the gripper."""
+    import cv2
+    import torch
+
+    from nerfaug.augment import pipeline as P
+    from nerfaug.augment import render as R
+    from nerfaug.augment.render_reuse import noisy_renderer
+    from nerfaug.augment.trajectory import camera_poses
+    from nerfaug.geometry import pose_chain
+    from nerfaug.geometry.camera import rays_cam
+    from nerfaug.geometry.se3 import inv_T
+    from nerfaug.sim.commands import GripperMJCFConfig, run_gripper_mjcf
+
+    root, demos, model, cache = lab
+    xml = run_gripper_mjcf(GripperMJCFConfig(demos, root / "gripper_whole.xml"))
+    cfg = _cfg(root, demos, model, cache, out="whole", shadow=False, gripper_mjcf=xml, pad_half_xz_m=PADS,
+               gripper_shadow=False, noise_t_m=0.0, noise_r_deg=0.0)
+    st, opts = P._open_state(cfg, str(model)), cfg.render_options()
+    meta, cam, i = st["reader"].meta, st["reader"].meta.cameras[0], st["reader"].indices[0]
+    ep, entry = st["reader"].load(i), st["cache"].load(i)
+    for g in ("mask_gripper", "depth_gripper"):
+        entry[g] = {c: np.zeros_like(x) for c, x in entry[g].items()}
+    renderer, T_wc = st["refit"].renderers[cam.name], camera_poses(meta, ep.T_world_gripper)[cam.name]
+    m0, _, z0 = renderer.render(ep.T_world_gripper[:1], ep.gripper_opening[:1], colour=False, whole=True)
+    vs, us = np.nonzero(cv2.erode(m0[0].astype(np.uint8), np.ones((7, 7), np.uint8)))
+    v, u = int(np.median(vs)), int(np.median(us))
+    ray = rays_cam(cam.intrinsics)[v, u]
+    T_cam_obj = inv_T(T_wc[0]) @ entry["T_world_obj"][0]
+    T_cam_obj[:3, 3] = ray / ray[2] * (z0[0, v, u] + 0.05)
+    entry["T_world_obj"], entry["pose_fixes"] = T_wc @ T_cam_obj, []
+    _, with_mjcf = R.render_episode(st["model"], meta, ep, entry, opts, 0, st["refit"])
+    _, without = R.render_episode(st["model"], meta, ep, entry, opts, 0, None)
+    w_new = R._novel_opening(st["refit"], ep, entry["T_world_obj"], entry["grasp_events"], opts)
+    grip, _, grip_z = renderer.render(ep.T_world_gripper, w_new, colour=False, whole=True)
+    T_oc = pose_chain.T_obj_cam(entry["T_world_obj"], T_wc)
+    with torch.no_grad():
+        _, alpha, depth = noisy_renderer(st["model"], cam.intrinsics, T_oc, np.broadcast_to(np.eye(4), T_oc.shape),
+                                         False, torch.device("cpu"))(np.arange(len(T_oc)))
+    front = grip & (alpha.numpy() > 0.5) & (grip_z < depth.numpy() - 0.005)  # clearly nearer than the object
+    assert front.sum() > 50
+    assert (with_mjcf[cam.name][front] == 0).all()
+    assert (without[cam.name][front] > 127).mean() > 0.9

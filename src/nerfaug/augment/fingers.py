@@ -168,3 +168,13 @@ def refit(bg: np.ndarray, occ: np.ndarray, occ_depth: np.ndarray, left: np.ndarr
     occ = np.where(new_mask, 255, np.where(left, 0, occ)).astype(np.uint8)
     occ_depth = np.where(new_mask, new_depth, np.where(left, 0.0, occ_depth)).astype(np.float32)
     return bg, occ, occ_depth
+
+
+def whole_gripper(occ: np.ndarray, occ_depth: np.ndarray, mask: np.ndarray, depth: np.ndarray):
+    """occ uint8 / occ_depth [T, H, W] (0 = always in front) with every pixel of the gripper's render (mask bool,
+    depth its z-depth in metres) made an occluder at that depth. Erase's occluders are what stands in front of the
+    *original* object; a novel object larger than it reaches gripper pixels beside that silhouette (the palm over a
+    taller can, a finger beside a wider one), which the depth test must see too. Pixels erase keeps always in front
+    (the still scene before a static view's object) stay so."""
+    add = mask & ~((occ > 0) & (occ_depth <= 0))
+    return np.where(add, 255, occ).astype(np.uint8), np.where(add, depth, occ_depth).astype(np.float32)

@@ -143,7 +143,10 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         key = "exposure_gain_lit" if cast is not None and opts.gripper_shadow else "exposure_gain"
         gain = cache_entry.get(key, {}).get(cam.name) if opts.match_exposure else None
         if refit is not None and cam.name in refit.renderers and occ is not None:
-            bg, occ, occ_depth = _refit_fingers(refit, cam, episode, w_new, poses[cam.name], bg, occ, occ_depth, opts)
+            grip, _, grip_z = refit.renderers[cam.name].render(episode.T_world_gripper, w_new, colour=False, whole=True)
+            bg, occ, occ_depth = _refit_fingers(refit, cam, episode, w_new, poses[cam.name], bg, occ, occ_depth, opts,
+                                                grip)
+            occ, occ_depth = _whole_gripper(grip, grip_z, occ, occ_depth, opts)
         frames[cam.name], masks[cam.name] = _render_camera(
             model, cam.intrinsics, T_oc, noise, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts,
             jit, dev, cast)
@@ -243,8 +246,18 @@ def _cast_shadow(refit: FingerRefit, meta, episode, T_wo, w_new, cache_entry, po
     return None if k is None else CastShadow(light, r.geom_boxes(T_wg, w_new), k)
 
 
-def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts):
-    """The demo's fingers moved to the novel object's width (w_new) in the frames where the two openings differ."""
+def _whole_gripper(grip, grip_z, occ, occ_depth, opts):
+    """The whole gripper's render (palm, wrist, fingers at the novel opening) as an occluder at its exact depth."""
+    from nerfaug.augment import fingers as Fg
+
+    occ_depth = np.zeros(occ.shape, np.float32) if occ_depth is None else occ_depth
+    exact = np.where(grip, np.maximum(grip_z - opts.finger_depth_bias_m, 1e-4), 0.0)  # the bias: estimated planes
+    return Fg.whole_gripper(occ, occ_depth, grip, exact)
+
+
+def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts, grip):
+    """The demo's fingers moved to the novel object's width (w_new) in the frames where the two openings differ;
+    grip: the whole gripper's mask at w_new, whose pixels keep the demo's (a finger's rim on the palm is no hole)."""
     from nerfaug.augment import fingers as Fg
 
     w = np.asarray(episode.gripper_opening, np.float64)
@@ -255,6 +268,7 @@ def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_d
     old, _, _ = r.render(episode.T_world_gripper[ts], w[ts], colour=False, depth=False)
     new, rgb, depth = r.render(episode.T_world_gripper[ts], w_new[ts])
     left, redraw = Fg.moved(old, new)
+    left &= ~grip[ts]
     if refit.background is not None:
         from nerfaug.augment.erase_stages import render_background
         from nerfaug.inpaint.train import unit_rays_cam
