@@ -78,7 +78,8 @@ class AugmentConfig:
     """The gripper's MJCF (`nerfaug sim gripper-mjcf DEMOS -o gripper.xml` writes the lab's; conventions in
     segment/gripper_render.py). Given, the fingers are redrawn in every camera, closed on the novel object: at its
     width across the pads while held, where the demo shows them at the original's (a 2 cm butter held between
-    fingers open at a 6 cm can otherwise). Not given: the demo's fingers stay."""
+    fingers open at a 6 cm can otherwise), and the whole gripper is an occluder at its rendered depth (erase's
+    occluders cover only what stood in front of the original). Not given: the demo's fingers stay."""
     gripper_shadow: bool = True
     """With --gripper-mjcf and a shadow-casting light in it (the lab's MJCF has the lab's key light): darken the
     novel object where the gripper stands between it and that light, by the shadow's darkness measured on the
