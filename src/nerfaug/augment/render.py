@@ -251,8 +251,13 @@ def _whole_gripper(grip, grip_z, occ, occ_depth, opts):
     from nerfaug.augment import fingers as Fg
 
     occ_depth = np.zeros(occ.shape, np.float32) if occ_depth is None else occ_depth
-    exact = np.where(grip, np.maximum(grip_z - opts.finger_depth_bias_m, 1e-4), 0.0)  # the bias: estimated planes
-    return Fg.whole_gripper(occ, occ_depth, grip, exact)
+    return Fg.whole_gripper(occ, occ_depth, grip, _rendered_depth(grip, grip_z, opts))
+
+
+def _rendered_depth(mask, z, opts):
+    """A rendered occluder's exact depth, stored less the bias that occluder_in_front adds to every known depth
+    (the bias corrects the estimated finger planes; > 0 so that it never reads as 'always in front')."""
+    return np.where(mask, np.maximum(z - opts.finger_depth_bias_m, 1e-4), 0.0)
 
 
 def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts, grip):
@@ -279,6 +284,6 @@ def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_d
         fill = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(bg[ts], hole)])
     bg, occ = bg.copy(), occ.copy()
     occ_depth = np.zeros(occ.shape, np.float32) if occ_depth is None else occ_depth.astype(np.float32)
-    exact = np.where(new, np.maximum(depth - opts.finger_depth_bias_m, 1e-4), 0.0)  # the bias is for estimated planes
-    bg[ts], occ[ts], occ_depth[ts] = Fg.refit(bg[ts], occ[ts], occ_depth[ts], left, redraw, new, rgb, exact, fill)
+    bg[ts], occ[ts], occ_depth[ts] = Fg.refit(bg[ts], occ[ts], occ_depth[ts], left, redraw, new, rgb,
+                                              _rendered_depth(new, depth, opts), fill)
     return bg, occ, occ_depth
