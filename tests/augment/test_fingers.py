@@ -174,3 +174,38 @@ def test_the_whole_gripper_occludes_at_its_depth_and_the_still_scene_stays_in_fr
     o, d = whole_gripper(occ, depth, mask, rdepth)
     np.testing.assert_array_equal(o[0], [[255, 255, 255, 0]])
     np.testing.assert_allclose(d[0], [[0.0, 0.11, 0.12, 0.0]])
+
+
+def test_the_demos_own_finger_pixels_are_carried_to_the_novel_opening():
+    """Hand-derived: at z = 0.1 m with fx = 32 px, a finger moved 6.25 mm along x shifts 2 px. Each new finger
+    pixel gets the demo's pixel 2 px back towards where the finger was, where the demo shows that finger (not the
+    other, not a blocked pixel) at all four bilinear neighbours; elsewhere ok is False."""
+    from nerfaug.augment.fingers import carry_demo_fingers
+    from nerfaug.geometry.camera import Intrinsics
+
+    intr = Intrinsics(width=32, height=16, fx=32.0, fy=32.0, cx=16.0, cy=8.0)
+    frames = (np.arange(32)[None, None, :, None] * 5 + np.arange(16)[None, :, None, None] * 3
+              + np.array([0, 1, 2])[None, None, None]).astype(np.uint8)
+    old = np.full((1, 16, 32), -1, np.int8)
+    old[0, 4:12, 4:10], old[0, 4:12, 22:28] = 0, 1  # the two fingers at the demo's opening
+    new = np.full((1, 16, 32), -1, np.int8)
+    new[0, 4:12, 2:8], new[0, 4:12, 24:30] = 0, 1  # both 2 px further out at the novel opening
+    z = np.where(new >= 0, 0.1, 0.0).astype(np.float32)
+    move = np.array([[[-0.00625, 0, 0], [0.00625, 0, 0]]])  # left finger to -x, right to +x (camera frame)
+    blocked = np.zeros((1, 16, 32), bool)
+    blocked[0, 10, 5] = True  # the original in front of one demo finger pixel
+    rgb, ok = carry_demo_fingers(frames, new, z, old, move, intr, blocked)
+    want = np.zeros((16, 32), bool)
+    want[4:12, 2:8] = True  # left: columns 2-7 carry demo columns 4-9, all on the old finger
+    want[10, 3] = False  # ... but new (10, 3) reads the blocked demo (10, 5)
+    want[4:12, 24:30] = True  # right: 24-29 read 22-27
+    assert (ok[0] == want).all()
+    np.testing.assert_array_equal(rgb[0, 6, 2:8], frames[0, 6, 4:10])
+    np.testing.assert_array_equal(rgb[0, 6, 24:30], frames[0, 6, 22:28])
+    assert (rgb[0][~ok[0]] == 0).all()
+    _, ok = carry_demo_fingers(frames, new, z, old, -move, intr, blocked)  # the wrong way: columns 2-7 read 0-5
+    want[:] = False
+    want[4:12, 6:8] = True  # of which only 4-5 are the left finger
+    want[10, 7] = False  # (10, 5) is blocked
+    want[4:12, 24:26] = True  # the right finger's 24-29 read 26-31, of which 26-27 are finger
+    assert (ok[0] == want).all()

@@ -192,12 +192,18 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
         moved += len(ts)
         if not len(ts):
             continue
-        mask, rgb, _ = r.render(ep.T_world_gripper[ts], w_new[ts])
+        mask, rgb, depth = r.render(ep.T_world_gripper[ts], w_new[ts])
         old, _, _ = r.render(ep.T_world_gripper[ts], ep.gripper_opening[ts], colour=False, depth=False)
-        # the new fingers where their picture changes (`fingers.moved`) and the object is not over them
+        # the new fingers where their picture changes (`fingers.moved`) and the object is not over them: the demo's
+        # own finger pixels slid with the finger where the demo shows them, else the render's
+        (po, xo), (pn, xn) = (r.finger_parts(ep.T_world_gripper[ts], x[ts]) for x in (ep.gripper_opening, w_new))
+        R_world_cam = ep.T_world_gripper[ts, :3, :3] @ cam.T_gripper_cam[:3, :3]
+        move = np.einsum("tji,tfj->tfi", R_world_cam, xn - xo)
+        own, ok = Fg.carry_demo_fingers(ep.frames["wrist"][ts], pn, depth, po, move, cam.intrinsics,
+                                        entry["mask_object"]["wrist"][ts] > 127)
         shown = Fg.moved(old, mask)[1] & (b.extras["mask_novel_wrist"][ts] == 0)
-        assert shown.sum() > 50
-        np.testing.assert_array_equal(b.frames["wrist"][ts][shown], rgb[shown])
+        assert shown.sum() > 50 and (shown & ok).sum() > 20 and (shown & ~ok).any()
+        np.testing.assert_array_equal(b.frames["wrist"][ts][shown], np.where(ok[..., None], own, rgb)[shown])
         assert (b.frames["wrist"][ts] != a.frames["wrist"][ts]).any(axis=-1).mean() > 0.01
         # the rest of the gripper (palm, a finger's rim on it) keeps the demo's pixels: no hole filled there
         grip = r.render(ep.T_world_gripper[ts], w_new[ts], colour=False, depth=False, whole=True)[0]

@@ -122,3 +122,22 @@ def test_a_wrist_view_is_reused_across_poses_at_one_opening(mjcf):
     assert (other[0] != mask[0][None]).any()  # another opening is another view (fingers only, not the cache's)
     cached.close()
     fresh.close()
+
+
+def test_finger_parts_split_the_rendered_fingers_and_slide_them_by_half_the_opening(mjcf):
+    """Each pixel of the finger mask belongs to one finger (left / right halves of the wrist view), and from one
+    opening to another each finger's body moves (w1 - w2) / 2 along the closing axis, the two in opposite ways."""
+    intr, T_gc = d455_intrinsics(SIZE, SIZE), T_gripper_cam_default()
+    r = GripperRenderer(GripperMJCF(mjcf), "wrist", intr, T_gc)
+    T = np.repeat(np.eye(4)[None], 2, 0)
+    w = np.array([0.06, 0.03])
+    mask, _, _ = r.render(T, w, colour=False, depth=False)
+    parts, pos = r.finger_parts(T, w)
+    assert ((parts >= 0) == mask).all() and set(np.unique(parts)) == {-1, 0, 1}
+    for f in (0, 1):  # a finger keeps to its side of the image's centre column
+        cols = np.nonzero(parts[0] == f)[1] + 0.5 - intr.cx
+        assert (np.sign(cols) == np.sign(np.median(cols))).mean() > 0.99
+    move = pos[1] - pos[0]
+    np.testing.assert_allclose(np.linalg.norm(move, axis=-1), [0.015, 0.015], atol=1e-9)
+    np.testing.assert_allclose(move[0], -move[1], atol=1e-9)
+    r.close()

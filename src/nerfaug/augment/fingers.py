@@ -7,7 +7,8 @@ the grasps; inside them the demo's shifted by how much narrower (or wider) the n
 there, when the original's model is known (the pads' give and the model's error cancel), else the novel width
 itself; reached at the fingers' own speed (the fastest the demo's opening ever changes).
 `refit` swaps the demo's fingers for the rendered ones (`segment.gripper_render`) where the two differ (`moved`):
-the pixels they leave get the background, the pixels they come to get the rendered fingers, which also become the
+the pixels they leave get the background, the pixels they come to get the demo's own finger pixels slid with the
+finger where the demo shows them (`carry_demo_fingers`), else the rendered fingers; the new fingers also become the
 occluder (with depth). `square_to_pads` turns a held box flush to the pads first, as closing pads turn a real one.
 """
 
@@ -155,6 +156,37 @@ def moved(old_mask: np.ndarray, new_mask: np.ndarray) -> tuple[np.ndarray, np.nd
     grow = lambda m: np.stack([cv2.dilate(x.astype(np.uint8), k) > 0 for x in m])  # noqa: E731
     changed = grow(old_mask ^ new_mask)
     return grow(old_mask) & ~new_mask & changed, new_mask & changed
+
+
+def carry_demo_fingers(frames: np.ndarray, new_parts: np.ndarray, new_z: np.ndarray, old_parts: np.ndarray,
+                       move_cam: np.ndarray, intr, blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The demo's own finger pixels moved to the novel opening: a rendered colour is the MJCF's material under its
+    lights, without the scene's shadows on the fingers (a gripper-only render of the lab's fingers at the demo's own
+    opening is 21-24 RMSE off the demo's pixels). Each finger slides rigidly, so a pixel of finger f at the novel
+    opening (depth z) shows the point that, moved by -move_cam[t, f], the demo shows in its frame.
+
+    frames uint8 [T, H, W, 3] (the demo's); new_parts / old_parts int8 [T, H, W] (finger index per pixel, -1 none)
+    at the novel / the demo's opening; new_z [T, H, W] camera z-depth (metres) of the novel opening's fingers;
+    move_cam [T, F, 3] each finger's move from the demo's to the novel opening in camera (OpenCV) coordinates; intr
+    the camera's `Intrinsics`; blocked bool [T, H, W] demo pixels that do not show the fingers (the original in front).
+    -> (rgb uint8 [T, H, W, 3], ok bool [T, H, W]: where rgb holds a demo pixel of the same finger, all four of its
+    bilinear neighbours on it)."""
+    from nerfaug.geometry.camera import project, rays_cam
+
+    T, H, W = new_parts.shape
+    rays = rays_cam(intr).astype(np.float64)
+    rgb, ok = np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), bool)
+    for t in range(T):
+        P = rays * np.where(new_z[t] > 0, new_z[t], 1.0)[..., None]
+        for f in range(move_cam.shape[1]):
+            P[new_parts[t] == f] -= move_cam[t, f]
+        uv = project(intr, P).astype(np.float32) - 0.5  # cv2.remap's integer coordinates are pixel centres
+        for f in range(move_cam.shape[1]):
+            seen = ((old_parts[t] == f) & ~blocked[t]).astype(np.float32)
+            ok[t] |= (new_parts[t] == f) & (cv2.remap(seen, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR) > 0.999)
+        ok[t] &= new_z[t] > 0
+        rgb[t][ok[t]] = cv2.remap(frames[t], uv[..., 0], uv[..., 1], cv2.INTER_LINEAR)[ok[t]]
+    return rgb, ok
 
 
 def refit(bg: np.ndarray, occ: np.ndarray, occ_depth: np.ndarray, left: np.ndarray, redraw: np.ndarray,

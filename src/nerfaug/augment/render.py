@@ -145,7 +145,7 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         if refit is not None and cam.name in refit.renderers and occ is not None:
             grip, _, grip_z = refit.renderers[cam.name].render(episode.T_world_gripper, w_new, colour=False, whole=True)
             bg, occ, occ_depth = _refit_fingers(refit, cam, episode, w_new, poses[cam.name], bg, occ, occ_depth, opts,
-                                                grip)
+                                                grip, cache_entry["mask_object"][cam.name] > 127)
             occ, occ_depth = _whole_gripper(grip, grip_z, occ, occ_depth, opts)
         frames[cam.name], masks[cam.name] = _render_camera(
             model, cam.intrinsics, T_oc, noise, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts,
@@ -260,9 +260,11 @@ def _rendered_depth(mask, z, opts):
     return np.where(mask, np.maximum(z - opts.finger_depth_bias_m, 1e-4), 0.0)
 
 
-def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts, grip):
-    """The demo's fingers moved to the novel object's width (w_new) in the frames where the two openings differ;
-    grip: the whole gripper's mask at w_new, whose pixels keep the demo's (a finger's rim on the palm is no hole)."""
+def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts, grip, original):
+    """The demo's fingers moved to the novel object's width (w_new) in the frames where the two openings differ,
+    drawn with the demo's own finger pixels where it shows them (`fingers.carry_demo_fingers`; original: bool
+    [T, H, W], the original object in front), else as rendered; grip: the whole gripper's mask at w_new, whose
+    pixels keep the demo's (a finger's rim on the palm is no hole)."""
     from nerfaug.augment import fingers as Fg
 
     w = np.asarray(episode.gripper_opening, np.float64)
@@ -270,8 +272,14 @@ def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_d
     if not len(ts):
         return bg, occ, occ_depth
     r = refit.renderers[cam.name]
-    old, _, _ = r.render(episode.T_world_gripper[ts], w[ts], colour=False, depth=False)
-    new, rgb, depth = r.render(episode.T_world_gripper[ts], w_new[ts])
+    T_wg = episode.T_world_gripper[ts]
+    new, rgb, depth = r.render(T_wg, w_new[ts])
+    (old_parts, old_pos), (new_parts, new_pos) = (r.finger_parts(T_wg, x[ts]) for x in (w, w_new))
+    old = old_parts >= 0
+    move_cam = np.einsum("tji,tfj->tfi", T_wc[ts, :3, :3], new_pos - old_pos)  # world -> camera axes
+    own, ok = Fg.carry_demo_fingers(episode.frames[cam.name][ts], new_parts, depth, old_parts, move_cam,
+                                    cam.intrinsics, original[ts])
+    rgb = np.where(ok[..., None], own, rgb)
     left, redraw = Fg.moved(old, new)
     left &= ~grip[ts]
     if refit.background is not None:

@@ -72,16 +72,19 @@ class GripperRenderer:
         if root < 0 or not free:
             raise ValueError(f"{spec.path}: expected a body {spec.root_body!r} with a free joint (the gripper frame)")
         self._free = int(m.jnt_qposadr[free[0]])
-        self._slides, finger_bodies = [], set()
+        self._slides, self._finger_bodies = [], []
         for name in spec.finger_joints:
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             if j < 0 or m.jnt_type[j] != mujoco.mjtJoint.mjJNT_SLIDE:
                 raise ValueError(f"{spec.path}: expected a slide joint {name!r} (a finger)")
             self._slides.append((int(m.jnt_qposadr[j]), m.jnt_range[j].copy()))
-            finger_bodies.add(int(m.jnt_bodyid[j]))
+            self._finger_bodies.append(int(m.jnt_bodyid[j]))
         parents = m.body_parentid
         under = lambda b, tops: b in tops or (b > 0 and under(int(parents[b]), tops))  # noqa: E731
-        self._finger_geoms = np.array([g for g in range(m.ngeom) if under(int(m.geom_bodyid[g]), finger_bodies)])
+        self._finger_of_geom = np.full(m.ngeom, -1, np.int8)  # which finger (slide joint) moves a geom, -1 none
+        for k, b in enumerate(self._finger_bodies):
+            self._finger_of_geom[[g for g in range(m.ngeom) if under(int(m.geom_bodyid[g]), {b})]] = k
+        self._finger_geoms = np.flatnonzero(self._finger_of_geom >= 0)
         self._robot_geoms = np.array([g for g in range(m.ngeom) if under(int(m.geom_bodyid[g]), {root})])
         if mount == "wrist":
             self._pose(np.eye(4), spec.max_opening_m)
@@ -114,7 +117,7 @@ class GripperRenderer:
             w, key = float(opening[t]), None
             if self._rigid_view:  # drawn at the quantised opening, so a frame's pixels never depend on the order
                 key = (whole, round(w / OPENING_QUANTUM_M))
-                w = key[1] * OPENING_QUANTUM_M
+                w = self._drawn(w)
             self._pose(np.asarray(T_world_gripper[t], np.float64), w)
             hit = self._seen.get(key) if key is not None else None
             if hit is None or (depth and hit[1] is None):
@@ -129,6 +132,22 @@ class GripperRenderer:
             if colour:  # the world's lights move across it: rendered per frame
                 rgb[t] = cams.rgb(self.data, self.camera)
         return mask, rgb, z
+
+    def _drawn(self, opening: float) -> float:
+        """The opening `render` draws (quantised in a rigid wrist view, whose renders it caches)."""
+        return round(opening / OPENING_QUANTUM_M) * OPENING_QUANTUM_M if self._rigid_view else opening
+
+    def finger_parts(self, T_world_gripper: np.ndarray, opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """-> (which finger each pixel sees, int8 [T, H, W]: the index in `finger_joints`, -1 none; the world position
+        of each finger's body [T, F, 3]), at the openings `render` draws."""
+        T, intr = len(opening), self._cams.intrinsics[self.camera]
+        parts, pos = np.full((T, intr.height, intr.width), -1, np.int8), np.zeros((T, len(self._finger_bodies), 3))
+        for t in range(T):
+            self._pose(np.asarray(T_world_gripper[t], np.float64), self._drawn(float(opening[t])))
+            ids = self._cams.geom_ids(self.data, self.camera)
+            parts[t] = np.where(ids >= 0, self._finger_of_geom[np.maximum(ids, 0)], -1)
+            pos[t] = self.data.xpos[self._finger_bodies]
+        return parts, pos
 
     def geom_boxes(self, T_world_gripper: np.ndarray, opening: np.ndarray):
         """Every gripper geom as a posed box per frame: (centre [T, G, 3], axes R [T, G, 3, 3], half sizes [G, 3]),
