@@ -141,9 +141,11 @@ class EraseConfig:
     """Static cameras, with --scene-occlusion: the still scene that hides the original reaches past its silhouette
     (a wider novel object is hidden by the same wall): its pixels grow by up to this many pixels into those that
     show the background plate in the hidden pixels' colour (`erase_stages._grow_scene`); 0: not grown."""
-    scene_grow_tol: float = 0.12
+    scene_grow_tol: float = 0.15
     """Largest per-channel difference (of 1.0) between a pixel's plate colour and the hidden pixels' median plate
-    colour for --scene-grow-px to take it."""
+    colour for --scene-grow-px to take it. The hidden pixels are often the wall's lit rim, its face below darker:
+    on place_in_chest's soup can 0.12 stopped 1/255 short of the face (static IoU 0.897; 0.15: 0.913; 0.2: 0.906,
+    the growth reaching the can's own pixels). No other task's static IoU drops at 0.15."""
     plate_threshold: float = 0.025
     """Largest per-channel difference (of 1.0) between the frame and a static camera's background plate for a pixel
     of the original's mask that shows the plate (`segment.object_masks.shows_plate`)."""
