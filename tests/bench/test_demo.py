@@ -21,8 +21,6 @@ def test_quick_demo_end_to_end(tmp_path):
     assert "NeRF-Aug" in html and "strip.png" in html
     timings = json.loads((out / "timings.json").read_text())
     assert "erase original" in timings and "augment (render + composite)" in timings
-    provs = [json.loads(p.read_text())["provenance"]["capture"] for p in (out / "models").glob("*/config.json")]
-    assert len(provs) == 2 and all(p["masks_from_depth"] for p in provs)  # RGB-D captures (lab.CAPTURE_DEPTH)
     # A rerun resumes from the cached stages instead of recomputing them.
     s2 = run_demo(DemoConfig(out=out, quick=True, threads=2))
     assert s2["results"] == s["results"]

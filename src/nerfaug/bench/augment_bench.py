@@ -300,7 +300,7 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
     with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
         lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras)
     seconds, steps = (0.0, cfg.nerf_steps) if cfg.nerf_steps else (cfg.nerf_seconds, 2000)
-    models = {o: lab.object_model(cfg.out, clock, o, cfg.views, seconds, steps, cfg.device, lab.CAPTURE_DEPTH)
+    models = {o: lab.object_model(cfg.out, clock, o, cfg.views, seconds, steps, cfg.device, lab.capture_depth(task_name))
               for o in [task.original, *novel]}
     erase_t = _erase(cfg, clock, d, models[task.original][1], static, task_name)
     with clock.stage(f"{task_name}: ground truth", False):

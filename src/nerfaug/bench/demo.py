@@ -120,7 +120,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     for role, obj in (("original", task.original), ("novel", cfg.novel)):
         cap, mdl = out / "captures" / obj, out / "models" / obj  # a model is named by its folder
         with clock.stage(f"capture {role} ({obj})", (cap / "transforms.json").is_file()):
-            lab.capture_object(obj, cap, views, size, lab.CAPTURE_DEPTH)
+            lab.capture_object(obj, cap, views, size, lab.capture_depth(cfg.task))
         with clock.stage(f"object NeRF {role} ({obj})", (mdl / "config.json").is_file()):
             models[role] = lab.train_model(cap, mdl, cfg.nerf_seconds, cfg.device, cfg.nerf_steps)
     with clock.stage("erase original", False) as stage:

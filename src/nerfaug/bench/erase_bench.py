@@ -87,7 +87,7 @@ def _ensure_gt(demos: Path, root: Path, task: str) -> Path:
 
 def _ensure_model(cfg: EraseBenchConfig, object_name: str, root: Path, depth: bool) -> tuple[Path, float]:
     """The original object's NeRF, named after the object (so erase accepts it); returns (path, train seconds).
-    depth: capture RGB-D (see lab.CAPTURE_DEPTH)."""
+    depth: capture RGB-D (see lab.capture_depth)."""
     if cfg.original is not None:
         return cfg.original, 0.0
     path = root / "models" / object_name
@@ -225,7 +225,7 @@ def run_task(cfg: EraseBenchConfig, task: str) -> dict:
     demos = _ensure_demos(cfg, task, root)
     gt_root = _ensure_gt(demos, root, task)
     reader = DatasetReader(demos)
-    model, train_s = _ensure_model(cfg, reader.meta.object_name, root, lab.CAPTURE_DEPTH)
+    model, train_s = _ensure_model(cfg, reader.meta.object_name, root, lab.capture_depth(task))
     prep_s = time.perf_counter() - t0
     ecfg = EraseConfig(dataset=demos, out=root / "cache", original=model, bg_iters=cfg.bg_iters, threads=cfg.threads,
                        workers=cfg.workers, seed=cfg.seed, static_plate=cfg.static_plate,

@@ -130,17 +130,19 @@ def novel_objects(task: str, objects, quick: bool, who: str) -> list[str]:
     return picked
 
 
-CAPTURE_DEPTH = True
-"""The benchmarks capture every object RGB-D, as the paper's wrist D455 does: training then takes the object's masks
-from depth. Without masks the object's field and the table's background share the pixels, and the sparsity term gives
-the background whatever it can explain: the white plate never separates from the white table, and a soup can
-learned for 1,000 steps lost its lower 2.6 cm (static-view IoU 0.80; with depth masks 0.96 at its resting frame)."""
+def capture_depth(task: str) -> bool:
+    """Whether the benchmarks capture `task`'s objects RGB-D (training then takes their masks from depth): for the
+    never-grasped objects (plates, a pan, a bowl), which sit flat on the table and which colour alone does not
+    separate from it (the white plate). The other captures stay RGB."""
+    from nerfaug.sim.tasks import get_task
+
+    return get_task(task).swap_role == "static"
 
 
 def object_model(out: Path, clock: StageClock, obj: str, views: int, seconds: float, steps: int,
                  device: str = "cpu", depth: bool = False) -> tuple[Path, Path]:
     """Capture and learn `obj` once under out/objects (cached): (capture dir, model dir). The model is named by
-    its folder, which is what augment names its output after. depth: an RGB-D capture (see CAPTURE_DEPTH)."""
+    its folder, which is what augment names its output after. depth: an RGB-D capture (see capture_depth)."""
     cap, mdl = out / "objects" / "captures" / obj, out / "objects" / "models" / obj
     with clock.stage(f"capture {obj}", (cap / "transforms.json").is_file()):
         capture_object(obj, cap, views, 128, depth)

@@ -420,7 +420,7 @@ def _prepare_task(cfg, clock, task_name: str) -> dict:
     models = {}
     if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
         models = {o: lab.object_model(cfg.out, clock, o, cfg.views, cfg.nerf_seconds, cfg.nerf_steps, cfg.device,
-                                      lab.CAPTURE_DEPTH) for o in [task.original, *novel]}
+                                      lab.capture_depth(task_name)) for o in [task.original, *novel]}
         with clock.stage(f"{task_name}: erase", False) as stage:  # resumes at once when its key is unchanged
             stage["done"] = lab.erase(d / "demos", models[task.original][1], d / "erase", task.swap_role == "static",
                                       cfg.fast_erase, cfg.device, cfg.erase_gripper_mjcf, cfg.refine_one_view)
