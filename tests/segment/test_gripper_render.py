@@ -102,7 +102,8 @@ def test_the_whole_gripper_seen_from_a_static_camera_matches_the_labs(mjcf):
 
 def test_a_wrist_view_is_reused_across_poses_at_one_opening(mjcf):
     """The wrist camera rides on the gripper: its view of the gripper at one opening is the same anywhere, so it is
-    rendered once; reused elsewhere it must equal a fresh render there."""
+    rendered once (at one pose); reused elsewhere it must equal a fresh render there to the last bit, whichever pose
+    asked first, and the finger parts come from the same render."""
     from nerfaug.geometry.se3 import make_T, rot_z
 
     intr, T_gc = d455_intrinsics(SIZE, SIZE), T_gripper_cam_default()
@@ -115,9 +116,14 @@ def test_a_wrist_view_is_reused_across_poses_at_one_opening(mjcf):
     mask, _, depth = cached.render(B[None], w, colour=False, whole=True)
     fresh = GripperRenderer(GripperMJCF(mjcf), "wrist", intr, T_gc)
     want_mask, _, want_depth = fresh.render(B[None], w, colour=False, whole=True)
-    assert want_mask.sum() > 100 and (mask != want_mask).sum() <= 2
-    both = mask & want_mask
-    np.testing.assert_allclose(depth[both], want_depth[both], atol=1e-4)
+    assert want_mask.sum() > 100
+    np.testing.assert_array_equal(mask, want_mask)
+    np.testing.assert_array_equal(depth, want_depth)
+    parts, _ = cached.finger_parts(A[None], w)
+    want_parts, _ = fresh.finger_parts(A[None], w)
+    np.testing.assert_array_equal(parts, want_parts)
+    fingers, _, _ = fresh.render(A[None], w, colour=False)
+    np.testing.assert_array_equal(parts[0] >= 0, fingers[0])
     other, _, _ = cached.render(B[None], np.array([0.06]), colour=False, depth=False)
     assert (other[0] != mask[0][None]).any()  # another opening is another view (fingers only, not the cache's)
     cached.close()

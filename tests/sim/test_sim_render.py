@@ -25,6 +25,21 @@ def test_scene_renders_textured_images_with_fingers():
         assert np.isin(ids[:, :32], list(pads)).any() and np.isin(ids[:, 32:], list(pads)).any()
 
 
+
+def test_ids_and_depth_of_one_render_equal_two_renders():
+    """geom_ids_depth reads both from one frame: exactly what geom_ids and depth give from a render each."""
+    from nerfaug.sim.env import LabEnv
+
+    cams = {"wrist": d455_intrinsics(64, 64), "static": d455_intrinsics(64, 48)}
+    with LabEnv("place_in_chest", cameras=cams, seed_split="any") as env:
+        env.reset(3)
+        for cam in cams:
+            ids, z = env.renderer.geom_ids_depth(env.data, cam)
+            want_ids, want_z = env.renderer.geom_ids(env.data, cam), env.renderer.depth(env.data, cam)
+            assert len(np.unique(want_ids)) > 5 and np.ptp(want_z) > 0.05  # a scene, not a blank frame
+            np.testing.assert_array_equal(ids, want_ids)
+            np.testing.assert_array_equal(z, want_z)
+
 @pytest.mark.parametrize("intr", [d455_intrinsics(64, 48), Intrinsics(64, 48, 70.0, 60.0, 28.0, 27.0)])
 def test_rendered_pixels_match_project(intr):
     """A box's silhouette centroid lands where nerfaug.geometry.camera.project puts its centre."""

@@ -84,8 +84,13 @@ class GripperRenderer:
         self._finger_of_geom = np.full(m.ngeom, -1, np.int8)  # which finger (slide joint) moves a geom, -1 none
         for k, b in enumerate(self._finger_bodies):
             self._finger_of_geom[[g for g in range(m.ngeom) if under(int(m.geom_bodyid[g]), {b})]] = k
-        self._finger_geoms = np.flatnonzero(self._finger_of_geom >= 0)
         self._robot_geoms = np.array([g for g in range(m.ngeom) if under(int(m.geom_bodyid[g]), {root})])
+        # geom id -> pixel label: k = the finger of slide joint k, F = another gripper geom, -1 none (the last entry
+        # is geom id -1, nothing seen)
+        F = len(self._finger_bodies)
+        self._label_of_geom = np.full(m.ngeom + 1, -1, np.int8)
+        self._label_of_geom[self._robot_geoms] = F
+        self._label_of_geom[:-1] = np.where(self._finger_of_geom >= 0, self._finger_of_geom, self._label_of_geom[:-1])
         if mount == "wrist":
             self._pose(np.eye(4), spec.max_opening_m)
             _check_mount(self.data, cam, T_mount, spec.path)
@@ -94,7 +99,7 @@ class GripperRenderer:
         self._cams = CameraRenderer(m, {self.camera: intr})
         # A wrist camera in an MJCF of the gripper alone sees the same of it at the same opening, wherever it is.
         self._rigid_view = mount == "wrist" and len(self._robot_geoms) == m.ngeom
-        self._seen: dict = {}  # (whole, quantised opening) -> (mask, depth or None)
+        self._seen: dict = {}  # quantised opening (rigid view) or (pose, opening) -> (labels, depth)
 
     def _pose(self, T_world_gripper: np.ndarray, opening: float) -> None:
         d, a = self.data, self._free
@@ -112,26 +117,37 @@ class GripperRenderer:
         T, cams = len(opening), self._cams
         H, W = cams.intrinsics[self.camera].height, cams.intrinsics[self.camera].width
         mask, rgb, z = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
-        geoms = self._robot_geoms if whole else self._finger_geoms
+        F = len(self._finger_bodies)
         for t in range(T):
-            w, key = float(opening[t]), None
-            if self._rigid_view:  # drawn at the quantised opening, so a frame's pixels never depend on the order
-                key = (whole, round(w / OPENING_QUANTUM_M))
-                w = self._drawn(w)
-            self._pose(np.asarray(T_world_gripper[t], np.float64), w)
-            hit = self._seen.get(key) if key is not None else None
-            if hit is None or (depth and hit[1] is None):
-                m = np.isin(cams.geom_ids(self.data, self.camera), geoms)
-                hit = (m, np.where(m, cams.depth(self.data, self.camera), 0.0).astype(np.float32) if depth else None)
-                if key is not None:
-                    self._seen = self._seen if len(self._seen) < 4096 else {}
-                    self._seen[key] = hit
-            mask[t] = hit[0]
+            labels, zt = self._labels(T_world_gripper[t], float(opening[t]))
+            mask[t] = labels >= 0 if whole else (labels >= 0) & (labels < F)
             if depth:
-                z[t] = hit[1]
+                z[t] = np.where(mask[t], zt, 0.0)
             if colour:  # the world's lights move across it: rendered per frame
                 rgb[t] = cams.rgb(self.data, self.camera)
         return mask, rgb, z
+
+    def _labels(self, T_world_gripper: np.ndarray, opening: float) -> tuple[np.ndarray, np.ndarray]:
+        """Poses the gripper at the opening `render` draws -> (label int8 [H, W]: k = finger k, len(finger_joints) =
+        another gripper geom, -1 none; camera z-depth float32 [H, W] on the gripper, 0 elsewhere), one render of
+        ids and depth for both. Cached per opening in a rigid wrist view (the same pixels wherever it is), else per
+        pose and opening (augment asks for one frame at the same opening up to three times). The data is left posed
+        at T_world_gripper."""
+        T_wg, w, rigid = np.ascontiguousarray(T_world_gripper, np.float64), self._drawn(opening), self._rigid_view
+        key = round(w / OPENING_QUANTUM_M) if rigid else (T_wg.tobytes(), w)
+        hit, posed = self._seen.get(key), False
+        if hit is None:
+            # A rigid view is rendered at one pose: the same pixels to the last bit whichever frame asked first
+            # (another pose's round-off moves an edge pixel).
+            self._pose(np.eye(4) if rigid else T_wg, w)
+            ids, z = self._cams.geom_ids_depth(self.data, self.camera)
+            labels = self._label_of_geom[ids]
+            hit = (labels, np.where(labels >= 0, z, 0.0).astype(np.float32))
+            self._seen = self._seen if len(self._seen) < 1024 else {}  # <= ~80 MB at 128 x 128
+            self._seen[key], posed = hit, not rigid
+        if not posed:
+            self._pose(T_wg, w)
+        return hit
 
     def _drawn(self, opening: float) -> float:
         """The opening `render` draws (quantised in a rigid wrist view, whose renders it caches)."""
@@ -140,12 +156,11 @@ class GripperRenderer:
     def finger_parts(self, T_world_gripper: np.ndarray, opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """-> (which finger each pixel sees, int8 [T, H, W]: the index in `finger_joints`, -1 none; the world position
         of each finger's body [T, F, 3]), at the openings `render` draws."""
-        T, intr = len(opening), self._cams.intrinsics[self.camera]
-        parts, pos = np.full((T, intr.height, intr.width), -1, np.int8), np.zeros((T, len(self._finger_bodies), 3))
+        T, intr, F = len(opening), self._cams.intrinsics[self.camera], len(self._finger_bodies)
+        parts, pos = np.full((T, intr.height, intr.width), -1, np.int8), np.zeros((T, F, 3))
         for t in range(T):
-            self._pose(np.asarray(T_world_gripper[t], np.float64), self._drawn(float(opening[t])))
-            ids = self._cams.geom_ids(self.data, self.camera)
-            parts[t] = np.where(ids >= 0, self._finger_of_geom[np.maximum(ids, 0)], -1)
+            labels, _ = self._labels(T_world_gripper[t], float(opening[t]))
+            parts[t] = np.where(labels < F, labels, -1)
             pos[t] = self.data.xpos[self._finger_bodies]
         return parts, pos
 

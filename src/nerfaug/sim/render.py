@@ -108,6 +108,22 @@ class CameraRenderer:
         """float32 [H, W]: camera z-depth in metres (MuJoCo's linearised depth buffer, no multisampling)."""
         return self._plain_render(data, camera, option, "depth").astype(np.float32)
 
+    def geom_ids_depth(self, data, camera: str, option=None) -> tuple[np.ndarray, np.ndarray]:
+        """(`geom_ids`, `depth`) of one render: MuJoCo's depth mode draws the segmentation colours too, so the id
+        image is read back from the same frame (half the renders of asking for each)."""
+        r = self._seg_renderer(camera)
+        r.enable_depth_rendering()
+        try:
+            r.update_scene(data, camera, self.option if option is None else option)
+            z = r.render().astype(np.float32)
+            rgb = np.empty((r.height, r.width, 3), np.uint8)
+            self._mj.mjr_readPixels(rgb, None, r._rect, r._mjr_context)  # noqa: SLF001 (mujoco.Renderer's own)
+        finally:
+            r.disable_depth_rendering()
+        rgb = rgb[::-1] if r._gl_context else rgb  # noqa: SLF001 (EGL and OSMesa read bottom-up, as render flips)
+        seg = rgb.astype(np.int32) @ np.array([1, 1 << 8, 1 << 16], np.int32)
+        return _segid_to_geom(r.scene, seg, int(self._mj.mjtObj.mjOBJ_GEOM)), z
+
     def close(self) -> None:
         for r in self._renderers.values():
             r.close()
@@ -118,6 +134,16 @@ class CameraRenderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _segid_to_geom(scene, seg: np.ndarray, geom_type: int) -> np.ndarray:
+    """A segmentation-colour image (scene geom segid + 1; 0 = nothing) -> geom ids, -1 where not a geom (as
+    mujoco.Renderer's segmentation mode maps it)."""
+    lut = np.full(scene.ngeom + 2, -1, np.int32)
+    for g in scene.geoms[:scene.ngeom]:
+        if g.segid != -1 and g.objtype == geom_type:
+            lut[g.segid + 1] = g.objid
+    return lut[np.clip(seg, 0, len(lut) - 1)]
 
 
 def set_world_camera(model, data, camera: str, T_world_cam_opencv: np.ndarray) -> None:
