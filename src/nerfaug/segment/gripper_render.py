@@ -101,10 +101,11 @@ class GripperRenderer:
         self._rigid_view = mount == "wrist" and len(self._robot_geoms) == m.ngeom
         self._seen: dict = {}  # quantised opening (rigid view) or (pose, opening) -> (labels, depth)
 
-    def _pose(self, T_world_gripper: np.ndarray, opening: float) -> None:
+    def _pose(self, T_world_gripper: np.ndarray, opening: float, quat: np.ndarray | None = None) -> None:
+        """quat: T_world_gripper's rotation as (w, x, y, z) where the caller has it (one vectorised call a batch)."""
         d, a = self.data, self._free
         d.qpos[a:a + 3] = T_world_gripper[:3, 3]
-        d.qpos[a + 3:a + 7] = R_to_quat_wxyz(T_world_gripper[:3, :3])
+        d.qpos[a + 3:a + 7] = R_to_quat_wxyz(T_world_gripper[:3, :3]) if quat is None else quat
         for adr, (lo, hi) in self._slides:
             d.qpos[adr] = float(np.clip(0.5 * (self.spec.max_opening_m - opening), lo, hi))
         self._mj.mj_forward(self.model, d)
@@ -117,9 +118,9 @@ class GripperRenderer:
         T, cams = len(opening), self._cams
         H, W = cams.intrinsics[self.camera].height, cams.intrinsics[self.camera].width
         mask, rgb, z = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
-        F = len(self._finger_bodies)
+        F, quats = len(self._finger_bodies), _quats(T_world_gripper)
         for t in range(T):
-            labels, zt = self._labels(T_world_gripper[t], float(opening[t]))
+            labels, zt = self._labels(T_world_gripper[t], float(opening[t]), quats[t])
             mask[t] = labels >= 0 if whole else (labels >= 0) & (labels < F)
             if depth:
                 z[t] = np.where(mask[t], zt, 0.0)
@@ -127,7 +128,7 @@ class GripperRenderer:
                 rgb[t] = cams.rgb(self.data, self.camera)
         return mask, rgb, z
 
-    def _labels(self, T_world_gripper: np.ndarray, opening: float) -> tuple[np.ndarray, np.ndarray]:
+    def _labels(self, T_world_gripper: np.ndarray, opening: float, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Poses the gripper at the opening `render` draws -> (label int8 [H, W]: k = finger k, len(finger_joints) =
         another gripper geom, -1 none; camera z-depth float32 [H, W] on the gripper, 0 elsewhere), one render of
         ids and depth for both. Cached per opening in a rigid wrist view (the same pixels wherever it is), else per
@@ -139,14 +140,14 @@ class GripperRenderer:
         if hit is None:
             # A rigid view is rendered at one pose: the same pixels to the last bit whichever frame asked first
             # (another pose's round-off moves an edge pixel).
-            self._pose(np.eye(4) if rigid else T_wg, w)
+            self._pose(np.eye(4) if rigid else T_wg, w, _IDENTITY_QUAT if rigid else quat)
             ids, z = self._cams.geom_ids_depth(self.data, self.camera)
             labels = self._label_of_geom[ids]
             hit = (labels, np.where(labels >= 0, z, 0.0).astype(np.float32))
             self._seen = self._seen if len(self._seen) < 1024 else {}  # <= ~80 MB at 128 x 128
             self._seen[key], posed = hit, not rigid
         if not posed:
-            self._pose(T_wg, w)
+            self._pose(T_wg, w, quat)
         return hit
 
     def _drawn(self, opening: float) -> float:
@@ -158,8 +159,9 @@ class GripperRenderer:
         of each finger's body [T, F, 3]), at the openings `render` draws."""
         T, intr, F = len(opening), self._cams.intrinsics[self.camera], len(self._finger_bodies)
         parts, pos = np.full((T, intr.height, intr.width), -1, np.int8), np.zeros((T, F, 3))
+        quats = _quats(T_world_gripper)
         for t in range(T):
-            labels, _ = self._labels(T_world_gripper[t], float(opening[t]))
+            labels, _ = self._labels(T_world_gripper[t], float(opening[t]), quats[t])
             parts[t] = np.where(labels < F, labels, -1)
             pos[t] = self.data.xpos[self._finger_bodies]
         return parts, pos
@@ -170,8 +172,9 @@ class GripperRenderer:
         m, d, g = self.model, self.data, self._robot_geoms
         aabb = m.geom_aabb[g]
         centre, R = np.zeros((len(opening), len(g), 3)), np.zeros((len(opening), len(g), 3, 3))
+        quats = _quats(T_world_gripper)
         for t in range(len(opening)):
-            self._pose(np.asarray(T_world_gripper[t], np.float64), float(opening[t]))
+            self._pose(np.asarray(T_world_gripper[t], np.float64), float(opening[t]), quats[t])
             R[t] = d.geom_xmat[g].reshape(-1, 3, 3)
             centre[t] = d.geom_xpos[g] + np.einsum("gij,gj->gi", R[t], aabb[:, :3])
         return centre, R, aabb[:, 3:].copy()
@@ -189,6 +192,14 @@ class GripperRenderer:
 
     def close(self) -> None:
         self._cams.close()
+
+
+_IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _quats(T_world_gripper: np.ndarray) -> np.ndarray:
+    """[T, 4, 4] -> their rotations as (w, x, y, z) [T, 4], in one vectorised call (~0.2 ms a frame one by one)."""
+    return R_to_quat_wxyz(np.asarray(T_world_gripper, np.float64)[:, :3, :3]).reshape(-1, 4)
 
 
 def gripper_renderers(path: Path, cameras) -> dict:
