@@ -181,6 +181,8 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
         "frames": sum(r["frames"] for r in done),
         "gripper_shadow_episodes": sum(r["gripper_shadow_darkness"] is not None for r in done),
         "seconds": time.perf_counter() - t_start,
+        "episode_seconds": sum(r["seconds"] for r in done),  # inside the workers: no start-up
+        "workers": workers,
     }
 
 

@@ -126,9 +126,24 @@ def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
                                   never_grasped=never_grasped, device=cfg.device, gripper_mjcf=grip, **noise))[0]
     stats = Path(r["out"]) / "bench_timing.json"
     if r["frames"]:
-        report.save_json(stats, {"frames": r["frames"], "seconds": r["seconds"], "skipped": r["skipped"]})
+        report.save_json(stats, {k: r[k] for k in ("frames", "seconds", "skipped", "episode_seconds", "workers", "episodes_written")})
     saved = json.loads(stats.read_text()) if stats.is_file() else {"frames": 0, "seconds": 0.0, "skipped": []}
     return {**saved, "out": r["out"]}
+
+
+def extrapolate_s(aug: dict, frames_n: float, cameras: int) -> float:
+    """The augment command's time on `frames_n` frames from a run on fewer: its one-off start-up (spawning and
+    opening the workers: the wall clock less the episodes' own seconds shared by the workers, who ran them at once)
+    plus the episodes' seconds per frame, shared by the workers. Runs saved without the episodes' seconds: the
+    whole run's rate, start-up included in every frame (what this bench reported before the forty-first stop)."""
+    frames = aug["frames"] * cameras
+    if not frames or not aug["seconds"]:
+        return float("nan")
+    if not aug.get("episode_seconds") or not aug.get("workers"):
+        return frames_n * aug["seconds"] / frames
+    at_once = max(1, min(aug["workers"], aug.get("episodes_written") or aug["workers"]))
+    start_up = max(0.0, aug["seconds"] - aug["episode_seconds"] / at_once)
+    return start_up + frames_n * aug["episode_seconds"] / frames / aug["workers"]
 
 
 def _erase(cfg, clock, d: Path, original: Path, static: bool, task_name: str) -> dict:
@@ -319,7 +334,7 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
         frames_30 = float(np.mean(lengths)) * cfg.throughput_demos * len(cfg.cameras)
         stage_rate = aug["frames"] * len(cfg.cameras) / aug["seconds"] if aug["seconds"] else float("nan")
         rows[o] = {"scores": scores, "augment": aug, "render_fps_median3": rate, "augment_stage_fps": stage_rate,
-                   "frames_for_throughput_demos": frames_30, "extrapolated_s": frames_30 / stage_rate,
+                   "frames_for_throughput_demos": frames_30, "extrapolated_s": extrapolate_s(aug, frames_30, len(cfg.cameras)),
                    "nerf_s": clock.rows.get(f"NeRF {o}", {}).get("seconds"), "nerf_steps": _steps(mdl)}
     return {"task": task_name, "original": task.original, "static": static, "episodes": len(lengths),
             "mean_episode_frames": float(np.mean(lengths)), "erase_timings_s": erase_t,
@@ -438,7 +453,8 @@ mask (`iou_pooled` in the JSON sums pixels instead). The 2D baseline pastes the 
 inpainting). "demo" = the unchanged original demo against the same ground truth. Fidelity runs without the
 per-step pose noise unless --pose-noise. Timings are single wall-clock runs on a machine shared with other
 jobs (the render rate is the median of 3 runs over 16 frames spread across one episode), so they are noisy; the {n}-demo figures are extrapolated from the
-measured per-frame rate of the augment stage (with file I/O), not measured on {n} demos. Paper figures:
+augment stage's run (`bench.augment_bench.extrapolate_s`: its start-up once, plus the episodes' own seconds per frame
+(file I/O included) shared by its workers), not measured on {n} demos. Paper figures:
 {paper}; nothing else from the paper is quoted."""
 
 
