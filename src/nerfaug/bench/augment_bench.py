@@ -126,7 +126,8 @@ def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
                                   never_grasped=never_grasped, device=cfg.device, gripper_mjcf=grip, **noise))[0]
     stats = Path(r["out"]) / "bench_timing.json"
     if r["frames"]:
-        report.save_json(stats, {k: r[k] for k in ("frames", "seconds", "skipped", "episode_seconds", "workers", "episodes_written")})
+        keys = ("frames", "seconds", "skipped", "episode_seconds", "workers", "episodes_written")
+        report.save_json(stats, {k: r[k] for k in keys})
     saved = json.loads(stats.read_text()) if stats.is_file() else {"frames": 0, "seconds": 0.0, "skipped": []}
     return {**saved, "out": r["out"]}
 
@@ -334,7 +335,8 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
         frames_30 = float(np.mean(lengths)) * cfg.throughput_demos * len(cfg.cameras)
         stage_rate = aug["frames"] * len(cfg.cameras) / aug["seconds"] if aug["seconds"] else float("nan")
         rows[o] = {"scores": scores, "augment": aug, "render_fps_median3": rate, "augment_stage_fps": stage_rate,
-                   "frames_for_throughput_demos": frames_30, "extrapolated_s": extrapolate_s(aug, frames_30, len(cfg.cameras)),
+                   "frames_for_throughput_demos": frames_30,
+                   "extrapolated_s": extrapolate_s(aug, frames_30, len(cfg.cameras)),
                    "nerf_s": clock.rows.get(f"NeRF {o}", {}).get("seconds"), "nerf_steps": _steps(mdl)}
     return {"task": task_name, "original": task.original, "static": static, "episodes": len(lengths),
             "mean_episode_frames": float(np.mean(lengths)), "erase_timings_s": erase_t,

@@ -90,7 +90,8 @@ class GripperRenderer:
         F = len(self._finger_bodies)
         self._label_of_geom = np.full(m.ngeom + 1, -1, np.int8)
         self._label_of_geom[self._robot_geoms] = F
-        self._label_of_geom[:-1] = np.where(self._finger_of_geom >= 0, self._finger_of_geom, self._label_of_geom[:-1])
+        fingers = np.flatnonzero(self._finger_of_geom >= 0)
+        self._label_of_geom[fingers] = self._finger_of_geom[fingers]
         if mount == "wrist":
             self._pose(np.eye(4), spec.max_opening_m)
             _check_mount(self.data, cam, T_mount, spec.path)
@@ -120,7 +121,7 @@ class GripperRenderer:
         mask, rgb, z = np.zeros((T, H, W), bool), np.zeros((T, H, W, 3), np.uint8), np.zeros((T, H, W), np.float32)
         F, quats = len(self._finger_bodies), _quats(T_world_gripper)
         for t in range(T):
-            labels, zt = self._labels(T_world_gripper[t], float(opening[t]), quats[t])
+            labels, zt = self._labels(T_world_gripper[t], float(opening[t]), quats[t], posed=colour)
             mask[t] = labels >= 0 if whole else (labels >= 0) & (labels < F)
             if depth:
                 z[t] = np.where(mask[t], zt, 0.0)
@@ -128,15 +129,16 @@ class GripperRenderer:
                 rgb[t] = cams.rgb(self.data, self.camera)
         return mask, rgb, z
 
-    def _labels(self, T_world_gripper: np.ndarray, opening: float, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Poses the gripper at the opening `render` draws -> (label int8 [H, W]: k = finger k, len(finger_joints) =
+    def _labels(self, T_world_gripper: np.ndarray, opening: float, quat: np.ndarray,
+                posed: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """The gripper at the opening `render` draws -> (label int8 [H, W]: k = finger k, len(finger_joints) =
         another gripper geom, -1 none; camera z-depth float32 [H, W] on the gripper, 0 elsewhere), one render of
         ids and depth for both. Cached per opening in a rigid wrist view (the same pixels wherever it is), else per
-        pose and opening (augment asks for one frame at the same opening up to three times). The data is left posed
-        at T_world_gripper."""
+        pose and opening (augment asks for one frame at the same opening up to three times). With `posed` the data is
+        left posed at T_world_gripper (for a colour render or the fingers' positions; a cached frame needs no pose)."""
         T_wg, w, rigid = np.ascontiguousarray(T_world_gripper, np.float64), self._drawn(opening), self._rigid_view
         key = round(w / OPENING_QUANTUM_M) if rigid else (T_wg.tobytes(), w)
-        hit, posed = self._seen.get(key), False
+        hit, done = self._seen.get(key), False
         if hit is None:
             # A rigid view is rendered at one pose: the same pixels to the last bit whichever frame asked first
             # (another pose's round-off moves an edge pixel).
@@ -145,8 +147,8 @@ class GripperRenderer:
             labels = self._label_of_geom[ids]
             hit = (labels, np.where(labels >= 0, z, 0.0).astype(np.float32))
             self._seen = self._seen if len(self._seen) < 1024 else {}  # <= ~80 MB at 128 x 128
-            self._seen[key], posed = hit, not rigid
-        if not posed:
+            self._seen[key], done = hit, not rigid
+        if posed and not done:
             self._pose(T_wg, w, quat)
         return hit
 
