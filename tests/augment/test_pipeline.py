@@ -186,6 +186,9 @@ def test_a_gripper_mjcf_closes_the_fingers_on_the_novel_object(lab):
         ep, a, b, entry = DatasetReader(demos).load(i), plain.load(i), fit.load(i), EraseCache(cache).load(i)
         w_new = Fg.novel_opening(ep.gripper_opening, entry["grasp_events"], ep.T_world_gripper, entry["T_world_obj"],
                                  lambda T_go: Fg.pad_contact_width_m(m, T_go, *PADS, 0.0525))
+        np.testing.assert_allclose(b.extras["gripper_opening_drawn"], w_new, atol=1e-6)  # float32 of what was drawn
+        assert "gripper_opening_drawn" not in a.extras
+        np.testing.assert_array_equal(b.gripper_opening, ep.gripper_opening)  # proprioception stays the demo's
         same = np.abs(w_new - ep.gripper_opening) <= 5e-4
         np.testing.assert_array_equal(b.frames["wrist"][same], a.frames["wrist"][same])
         ts = np.nonzero(~same)[0]

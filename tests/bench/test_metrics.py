@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from nerfaug.bench.metrics import dilate, frame_fidelity, mask_iou, masked_sq_error, psnr, psnr_from_mse, ssim
+from nerfaug.bench.metrics import (dilate, error_split, frame_fidelity, mask_iou, masked_sq_error, psnr, psnr_from_mse,
+                                   ssim)
 
 
 def _ssim_slow(a: np.ndarray, b: np.ndarray, window: int = 11, sigma: float = 1.5) -> float:
@@ -103,3 +104,30 @@ def test_frame_fidelity_by_hand():
     assert one["ssim"] == pytest.approx(r["ssim"]) and len(one["per_frame_psnr"]) == 2
     with pytest.raises(ValueError, match="uint8"):
         frame_fidelity(pred.astype(np.float32), gt, pm, gm)
+
+
+def test_error_split_by_hand():
+    gt = np.full((2, 8, 8, 3), 100, np.uint8)
+    pred = gt.copy()
+    pred[:, 0, 0] = 151  # object: 1 px off by 0.2 a frame
+    pred[:, 0, 1] = 202  # fill (also in the gripper mask: the fill comes first): 1 px off by 0.4
+    pred[:, 5, 5] = 151  # gripper: 1 px
+    pred[:, 7, 7] = 125  # rest: 1 px off by 25/255
+    pm, om, grip = (np.zeros((2, 8, 8), np.uint8) for _ in range(3))
+    gm = pm.copy()
+    pm[:, 0, 0] = 255
+    om[:, 0, :2] = 255  # overlaps the object: only (0, 1) is fill
+    grip[:, 0, 1], grip[:, 5, 5] = 255, 255
+    pm[1], gm[1] = 0, 0  # frame 1: no novel object in view, left out
+    r = error_split(pred, gt, pm, gm, om, grip, dilate_px=0)
+    e = 51 / 255
+    assert r["sse"]["object"] == pytest.approx(3 * e ** 2) and r["count"]["object"] == 3
+    assert r["sse"]["fill"] == pytest.approx(3 * (2 * e) ** 2) and r["count"]["fill"] == 3
+    assert r["sse"]["gripper"] == pytest.approx(3 * e ** 2) and r["count"]["gripper"] == 3
+    assert r["sse"]["rest"] == pytest.approx(3 * (25 / 255) ** 2) and r["count"]["rest"] == 3 * 61
+    whole, _ = masked_sq_error(pred[:1], gt[:1], np.ones((1, 8, 8), bool))
+    assert sum(r["sse"].values()) == pytest.approx(whole)  # the regions tile the frames
+    grown = error_split(pred, gt, pm, gm, om, grip, dilate_px=1)  # the object now takes (0, 1) too
+    assert grown["sse"]["fill"] == 0 and grown["sse"]["object"] == pytest.approx(3 * e ** 2 + 3 * (2 * e) ** 2)
+    with pytest.raises(ValueError, match="four masks"):
+        error_split(pred, gt, pm, gm, om[:1], grip)

@@ -93,6 +93,8 @@ def augment_one(i: int, out_root: str, meta, opts: RenderOptions, cfg: AugmentCo
     extras.update({f"mask_novel_{cam}": m for cam, m in masks.items()})
     if info.get("gripper_shadow_darkness") is not None:  # per step, as extras are: one value per episode
         extras["gripper_shadow_darkness"] = np.full(len(ep.actions), info["gripper_shadow_darkness"], np.float32)
+    if info.get("gripper_opening_drawn") is not None:  # the redrawn fingers' opening; proprio keeps the demo's
+        extras["gripper_opening_drawn"] = np.asarray(info["gripper_opening_drawn"], np.float32)
     new_ep = dataclasses.replace(ep, frames=frames, extras=extras)
     DatasetWriter(out_root, meta).add(new_ep, index=i)
     return {"index": i, "frames": int(len(ep.actions)), "seconds": time.perf_counter() - t0,

@@ -112,7 +112,8 @@ class FingerRefit:
 def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions, seed: int,
                    refit: FingerRefit | None = None, info: dict | None = None) -> tuple[dict, dict]:
     """-> (frames {cam: uint8 [T, H, W, 3]}, masks {cam: uint8 [T, H, W]} of the drawn novel object). `info`, when
-    given, receives what was measured on the way: the gripper shadow's darkness (None: not drawn)."""
+    given, receives what was measured on the way: the gripper shadow's darkness (None: not drawn) and the opening [T]
+    (metres) the fingers were drawn at (None: not redrawn)."""
     rng = np.random.default_rng(seed)
     T_wo = np.asarray(cache_entry["T_world_obj"], dtype=np.float64)
     if opts.rest_where_original_rested:
@@ -129,6 +130,7 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         (opts.gripper_shadow or opts.shadow) else None  # the light and its darkness: both shadows need them
     if info is not None:
         info["gripper_shadow_darkness"] = None if cast is None else cast.darkness
+        info["gripper_opening_drawn"] = w_new
     frames, masks = {}, {}
     dev = torch.device(opts.device)
     for cam in meta.cameras:

@@ -26,7 +26,7 @@ import numpy as np
 import tyro
 
 from nerfaug.bench import lab, report
-from nerfaug.bench.metrics import frame_fidelity, psnr_from_mse
+from nerfaug.bench.metrics import ERROR_REGIONS, error_split, frame_fidelity, psnr_from_mse
 
 PSNR_TARGET_DB, IOU_TARGET = 30.0, 0.90
 PAPER = ("per the issue's summary of the paper (A4000 GPU): erase (segmentation + inpainting) 15-32 min per task "
@@ -246,13 +246,17 @@ def _score_object(cfg, task_dir: Path, aug_dir: Path, obj: str, crops, strips: d
 
     demos, aug = DatasetReader(task_dir / "demos"), DatasetReader(aug_dir)
     gt, cache = DatasetReader(task_dir / "gt" / f"novel_{obj}"), EraseCache(task_dir / "erase")
-    res = {c: {"ours": [], "baseline": [], "unchanged": [], "baseline_skipped": 0} for c in cfg.cameras}
+    res = {c: {"ours": [], "baseline": [], "unchanged": [], "baseline_skipped": 0, "split": []} for c in cfg.cameras}
+    fingers = []
     for k, i in enumerate(aug.indices):
         ep, a, g, entry = demos.load(i), aug.load(i), gt.load(i), cache.load(i)
         T_oc = T_obj_cam_per_camera(demos.meta, ep, entry["T_world_obj"])
+        fingers.append(_finger_error_m(ep, a, g))
         for c in cfg.cameras:
-            gm = g.extras[f"mask_novel_{c}"]
-            res[c]["ours"].append(frame_fidelity(a.frames[c], g.frames[c], a.extras[f"mask_novel_{c}"], gm, cfg.dilate_px))
+            gm, am = g.extras[f"mask_novel_{c}"], a.extras[f"mask_novel_{c}"]
+            res[c]["ours"].append(frame_fidelity(a.frames[c], g.frames[c], am, gm, cfg.dilate_px))
+            res[c]["split"].append(error_split(a.frames[c], g.frames[c], am, gm, entry["mask_object"][c],
+                                               entry["mask_gripper"][c], cfg.dilate_px))
             bf, bm, info = baseline_episode(ep.frames[c], entry["mask_object"][c], T_oc[c], crops)
             res[c]["baseline"].append(frame_fidelity(bf, g.frames[c], bm, gm, cfg.dilate_px))
             res[c]["baseline_skipped"] += len(info["skipped"])
@@ -263,10 +267,34 @@ def _score_object(cfg, task_dir: Path, aug_dir: Path, obj: str, crops, strips: d
     for c, r in res.items():
         out[c] = {"ours": _pool(r["ours"]), "baseline": _pool(r["baseline"]), "unchanged": _pool(r["unchanged"]),
                   "baseline_frames_skipped": r["baseline_skipped"], "baseline_mask_source": crops.mask_source,
-                  "episodes": len(aug.indices)}
+                  "episodes": len(aug.indices), "error_share": _shares(r["split"]),
+                  "finger_opening_error_mm": _pool_fingers(fingers)}
         o = out[c]["ours"]
         out[c]["pass"] = bool(o["psnr"] >= PSNR_TARGET_DB and o["iou"] >= IOU_TARGET)
     return out
+
+
+def _shares(splits: list[dict]) -> dict:
+    """Each region's share of the squared error summed over episodes (nan: no error anywhere)."""
+    sse = {r: sum(p["sse"][r] for p in splits) for r in ERROR_REGIONS}
+    total = sum(sse.values())
+    return {r: sse[r] / total if total > 0 else float("nan") for r in ERROR_REGIONS}
+
+
+def _finger_error_m(ep, aug, gt) -> np.ndarray:
+    """|drawn opening - GT's| (metres) at the frames where either moved the fingers from the demo's; empty when the
+    fingers were not redrawn (no extras/gripper_opening_drawn) or the GT kept the demo's."""
+    drawn, novel = aug.extras.get("gripper_opening_drawn"), gt.extras.get("gripper_opening_novel")
+    if drawn is None or novel is None:
+        return np.zeros(0)
+    demo = np.asarray(ep.gripper_opening, np.float64)
+    moved = (np.abs(drawn - demo) > 1e-4) | (np.abs(novel - demo) > 1e-4)
+    return np.abs(drawn - novel)[moved].astype(np.float64)
+
+
+def _pool_fingers(parts: list[np.ndarray]) -> dict | None:
+    e = np.concatenate(parts) * 1e3 if parts else np.zeros(0)
+    return {"median": float(np.median(e)), "max": float(e.max()), "frames": int(len(e))} if len(e) else None
 
 
 def _score_erase(cfg, task_dir: Path) -> dict:
@@ -387,7 +415,7 @@ def _f(x, nd: int = 2):
 
 
 def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
-    fid, ers, t3, t2, thr = [], [], [], [], []
+    fid, ers, t3, t2, thr, where = [], [], [], [], [], []
     for t in res["tasks"]:
         if "error" in t:
             continue
@@ -411,6 +439,10 @@ def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
                             _f(a["region_psnr"]), _f(a["iou"], 3), _f(b["psnr"]), _f(b["ssim"], 3),
                             _f(b["region_psnr"]), _f(b["iou"], 3), _f(u["psnr"]), _f(u["region_psnr"]),
                             "pass" if s["pass"] else "FAIL"])
+                sh, fe = s.get("error_share"), s.get("finger_opening_error_mm")
+                if sh is not None:  # runs saved before the forty-second stop have neither
+                    where.append([t["task"], o, c, *(f"{100 * sh[r]:.0f}%" if np.isfinite(sh[r]) else "-" for r in ERROR_REGIONS),
+                                  "-" if fe is None else f"{fe['median']:.1f} ({fe['max']:.1f}), {fe['frames']} fr"])
             total = (v["nerf_s"] or 0) + v["extrapolated_s"]
             t2.append([t["task"], o, f"{_f(v['nerf_s'], 1)} ({v.get('nerf_steps', '?')} steps)", _f(v["extrapolated_s"], 1),
                        _f(total, 1),
@@ -423,6 +455,9 @@ def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
         "Fidelity vs lab ground truth (ours | 2D baseline | unchanged demo)": (
             ["task", "novel", "cam", "eps", "frames", "PSNR", "SSIM", "region PSNR", "IoU", "2D PSNR", "2D SSIM",
              "2D region", "2D IoU", "demo PSNR", "demo region", f"PSNR>={PSNR_TARGET_DB:g}, IoU>={IOU_TARGET:g}"], fid),
+        "Where our error lies (diagnostic): share of the squared error by region, and the redrawn fingers' opening": (
+            ["task", "novel", "cam", "novel object", "erase fill", "gripper", "elsewhere",
+             "opening vs GT, mm: median (max), frames"], where),
         "Erase (diagnostic): object-free frames vs GT no_object; erase mask vs GT original mask": (
             ["task", "cam", "PSNR", "region PSNR", "mask IoU"], ers),
         "Time per stage, the layout of the paper's Table 3 (seconds, this machine)": (
@@ -450,7 +485,11 @@ def _summary(res: dict) -> dict:
 NOTES = """Notes. PSNR and SSIM are means of whole-frame figures over the frames where the object is in view (ours or the ground truth; a frame without it is the same in both and would count 120 dB) (SSIM: 11x11 gaussian window, sigma 1.5,
 valid windows); region PSNR pools the squared error of every pixel in (GT novel mask | our mask) grown by
 {d} px over all frames; IoU is the mean over frames where either mask is non-empty of (our M > 0.5) vs the GT
-mask (`iou_pooled` in the JSON sums pixels instead). The 2D baseline pastes the nearest capture view's cut-out
+mask (`iou_pooled` in the JSON sums pixels instead). "Where our error lies" splits the squared error of those
+frames into disjoint regions, each grown by {d} px and taking what the ones before left: the novel object (either
+mask), the erase fill (erase's mask of the original), the gripper (erase's occluder mask: where redrawn fingers
+moved) and elsewhere (`bench.metrics.error_split`); the opening compares the redrawn fingers' with the ground
+truth's pads closed on the novel object, at the frames where either differs from the demo's. The 2D baseline pastes the nearest capture view's cut-out
 (mask: {src}) into the box of the erase cache's original-object mask, over the original frame (no
 inpainting). "demo" = the unchanged original demo against the same ground truth. Fidelity runs without the
 per-step pose noise unless --pose-noise. Timings are single wall-clock runs on a machine shared with other

@@ -15,7 +15,8 @@ import torch
 
 from nerfaug.nerf.metrics import mask_iou, psnr, ssim
 
-__all__ = ["psnr", "ssim", "mask_iou", "psnr_from_mse", "masked_sq_error", "dilate", "frame_fidelity"]
+__all__ = ["psnr", "ssim", "mask_iou", "psnr_from_mse", "masked_sq_error", "dilate", "frame_fidelity", "error_split",
+           "ERROR_REGIONS"]
 
 
 def psnr_from_mse(mse: float, peak: float = 1.0) -> float:
@@ -85,3 +86,29 @@ def frame_fidelity(pred: np.ndarray, gt: np.ndarray, pred_mask: np.ndarray, gt_m
             "iou": float(np.mean(ious)) if ious else float("nan"), "iou_frames": len(ious), "frames": len(psnrs),
             "inter": int((pm & gm).sum()), "union": int((pm | gm).sum()),
             "per_frame_psnr": psnrs}
+
+
+ERROR_REGIONS = ("object", "fill", "gripper", "rest")
+
+
+def error_split(pred: np.ndarray, gt: np.ndarray, pred_mask: np.ndarray, gt_mask: np.ndarray,
+                object_mask: np.ndarray, gripper_mask: np.ndarray, dilate_px: int = 3) -> dict:
+    """Where an augmented episode's squared error lies, over the frames `frame_fidelity` averages (either novel
+    mask non-empty). Disjoint regions, each taking what the ones before it left: object = dilate(pred_mask |
+    gt_mask), fill = dilate(object_mask) (erase's mask of the original: the pixels its fill made), gripper =
+    dilate(gripper_mask) (erase's occluder mask: the fingers the novel object moved), rest = everything else.
+    pred, gt uint8 [T, H, W, 3]; masks uint8 [T, H, W] (> 127 counts) -> {"sse": {region: sum}, "count":
+    {region: values}} in [0, 1] units, to pool over episodes; the share of a region is its sse over the sum."""
+    shapes = {np.shape(m) for m in (pred_mask, gt_mask, object_mask, gripper_mask)}
+    if np.shape(pred) != np.shape(gt) or np.ndim(pred) != 4 or shapes != {np.shape(pred)[:3]}:
+        raise ValueError(f"error_split: frames {np.shape(pred)}, {np.shape(gt)} must be one [T, H, W, 3] shape and "
+                         f"the four masks [T, H, W] = {np.shape(pred)[:3]}, got {sorted(shapes)}")
+    pm, gm = np.asarray(pred_mask) > 127, np.asarray(gt_mask) > 127
+    seen = (pm | gm).any(axis=(1, 2))
+    left = np.ones(pm[seen].shape, bool)
+    sse, count = {}, {}
+    for name, m in zip(ERROR_REGIONS, (pm | gm, np.asarray(object_mask) > 127, np.asarray(gripper_mask) > 127, None)):
+        region = left.copy() if m is None else dilate(m[seen], dilate_px) & left
+        left &= ~region
+        sse[name], count[name] = masked_sq_error(np.asarray(pred)[seen], np.asarray(gt)[seen], region)
+    return {"sse": sse, "count": count}
