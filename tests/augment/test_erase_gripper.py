@@ -165,3 +165,39 @@ def test_unshadow_divides_by_the_light_left():
     np.testing.assert_array_equal(out[0, 0, 0], [100, 50, 200])
     np.testing.assert_array_equal(out[0, 0, 1], np.round(np.minimum(np.array([100, 50, 200]) / left, 255)))
     assert unshadow(frames, None) is frames and unshadow(frames, np.zeros((1, 1, 2), np.uint8)) is frames
+
+
+def test_a_background_learnt_lit_puts_the_grippers_shadow_back(lab):
+    """With the MJCF's key light the background NeRF learns the table with the gripper's moving shadow lifted (its
+    darkness measured off the frames, near the empty scene's own), and the fill darkens what each frame's gripper
+    shades: the hole comes nearer the empty scene than a NeRF that averaged the shadow in."""
+    from nerfaug.augment import gripper_shadow as GS
+    from nerfaug.inpaint.background import BackgroundModel
+    from nerfaug.segment.gripper_render import gripper_renderers
+
+    root, demos, model, xml = lab
+    kw = dict(dataset=demos, original=model, gripper_mjcf=xml, bg_iters=300)
+    run_erase(EraseConfig(out=root / "lit", **kw))
+    run_erase(EraseConfig(out=root / "avg", shadow_fill=False, **kw))
+    k = BackgroundModel.load(root / "lit" / "background").shadow_darkness
+    assert BackgroundModel.load(root / "avg" / "background").shadow_darkness is None
+    meta, ep, g = DatasetReader(demos).meta, DatasetReader(demos).load(0), DatasetReader(root / "gt" / "no_object").load(0)
+    cam = meta.camera("wrist")
+    r = gripper_renderers(xml, meta.cameras)["wrist"]
+    from nerfaug.augment.trajectory import camera_poses
+
+    T_wc = camera_poses(meta, ep.T_world_gripper)["wrist"]
+    boxes = r.geom_boxes(ep.T_world_gripper, ep.gripper_opening)
+    grip = g.extras["mask_gripper_wrist"] > 127
+    sh, li = GS.table_samples(g.frames["wrist"], grip, T_wc, np.linalg.inv(cam.intrinsics.K), ep.T_world_gripper[:, :2, 3],
+                              meta.support_z, r.shadow_light(), boxes)
+    assert k == pytest.approx(GS.darkness(sh, li), abs=0.06)  # the lab's own shadow, read off the empty scene
+    entries = {n: EraseCache(root / n).load(0) for n in ("lit", "avg")}
+    hole = (entries["lit"]["mask_object"]["wrist"] > 127) & (entries["lit"]["mask_gripper"]["wrist"] == 0)
+    shaded = hole & GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), T_wc, SIZE, SIZE, meta.support_z, r.shadow_light(),
+                                      boxes, hole)
+    assert shaded.sum() > 100 and (hole & ~shaded).sum() > 100
+    err = {n: (e["object_free"]["wrist"].astype(float) - g.frames["wrist"]) ** 2 for n, e in entries.items()}
+    for where in (hole, shaded):
+        assert err["lit"][where].mean() < 0.7 * err["avg"][where].mean(), (err["lit"][where].mean(), err["avg"][where].mean())
+    r.close()

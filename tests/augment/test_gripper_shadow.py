@@ -79,6 +79,28 @@ def test_a_plane_under_a_box_is_shaded_exactly_below_it():
     assert (f[:, :4] == 1.0).all()
 
 
+def test_the_floor_under_a_box_is_shadowed_pixel_by_pixel():
+    """Camera 1 m above the plane z = 0 looking down (fx 80, cx 31.5 after the +0.5 pixel centre: x = (u - 31.5) / 80);
+    box |x|, |y| < 0.1, z in [0.4, 0.6]; light at z = 2: a floor point x is hidden where the segment to the light,
+    at x (1 - z / 2), is inside the box, widest at its top z = 0.6: |x| < 0.1 / 0.7 = 0.143, i.e. columns 21..42
+    (|x| = 0.131 at both ends; 20 and 43 sit at 0.144)."""
+    intr = Intrinsics(64, 64, 80.0, 80.0, 32.0, 32.0)
+    T_world_cam = np.eye(4)
+    T_world_cam[1, 1] = T_world_cam[2, 2] = -1.0
+    T_world_cam[2, 3] = 1.0
+    c, R, h = _box((0.0, 0.0, 0.5), (0.1, 0.1, 0.1))
+    box = (c[None].numpy(), R[None].numpy(), h.numpy())
+    where = np.ones((1, 64, 64), bool)
+    where[0, :, :4] = False  # not asked: never shadowed
+    got = GS.floor_shadowed(np.linalg.inv(intr.K), T_world_cam[None], 64, 64, 0.0, ((0.0, 0.0, 2.0), False), box, where)
+    want = np.zeros((64, 64), bool)
+    want[21:43, 21:43] = True
+    np.testing.assert_array_equal(got[0], want)
+    up = T_world_cam.copy()
+    up[:3, :3] = np.diag([1.0, 1.0, 1.0])  # looking up: no ray meets the floor
+    assert not GS.floor_shadowed(np.linalg.inv(intr.K), up[None], 64, 64, 0.0, ((0.0, 0.0, 2.0), False), box, where).any()
+
+
 def test_the_darkness_is_read_off_a_table_shadow():
     intr = Intrinsics(96, 96, 70.0, 70.0, 48.0, 48.0)
     T_world_cam = np.eye(4)

@@ -273,7 +273,7 @@ def _run(cfg: EraseConfig, progress) -> dict:
             t0 = time.perf_counter()
         if cfg.fill == "nerf" and bg is None:
             cb = (lambda s, loss: progress.update(bar, description=f"erase: background NeRF step {s}, mse {loss:.4f}")) if progress else None
-            bg = S.fit_background(meta, samples, occluders, cfg, cb)
+            bg = S.fit_background(meta, samples, occluders, cfg, cb, robot)
             atomic_write(bg_path, lambda tmp: bg.save(tmp))
             timings["background_s"] = time.perf_counter() - t0
         del samples
@@ -336,13 +336,13 @@ def _load_task_models(occ_path: Path, bg_path: Path, meta, cfg):
 
 def _collect(reader: DatasetReader, root: Path, meta, cfg, max_frames_per_cam: int = 2400) -> dict:
     """Every bg_frame_stride-th frame (fewer when there are more than max_frames_per_cam) with its masks,
-    opening and camera pose, per camera."""
+    opening, camera pose and gripper pose, per camera."""
     from nerfaug.augment.trajectory import camera_poses
 
     total = sum(reader.length(i) for i in reader.indices)
     stride = max(cfg.bg_frame_stride, int(np.ceil(total / max_frames_per_cam)))
-    samples = {c.name: {"frames": [], "opening": [], "mask": [], "front": [], "robot": [], "T_world_cam": []}
-               for c in meta.cameras}
+    samples = {c.name: {"frames": [], "opening": [], "mask": [], "front": [], "robot": [], "T_world_cam": [],
+                        "T_world_gripper": []} for c in meta.cameras}
     rng = np.random.default_rng(cfg.seed)
     for i in reader.indices:
         ep = _load_episode(reader, i)
@@ -362,4 +362,5 @@ def _collect(reader: DatasetReader, root: Path, meta, cfg, max_frames_per_cam: i
             if c.name in st["robot"]:
                 s["robot"].append(st["robot"][c.name][pick])
             s["T_world_cam"].append(poses[c.name][pick])
+            s["T_world_gripper"].append(ep.T_world_gripper[pick])
     return samples

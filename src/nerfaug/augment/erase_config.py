@@ -26,7 +26,7 @@ STAGE_FIELDS = {
               "max_band_px", "grabcut_iters", "grabcut_min_px", "front_min_px", "allow_other_object", "refine_pose_m",
               "refine_one_view"),
     "occluders": ("gripper_bins", "gripper_change_threshold", "gripper_max_changed_fraction", "bg_frame_stride", "seed"),
-    "background": ("fill", "bg_iters", "bg_rays", "bg_samples", "bg_height_m", "bg_max_extent_m"),
+    "background": ("fill", "bg_iters", "bg_rays", "bg_samples", "bg_height_m", "bg_max_extent_m", "shadow_fill"),
 }
 
 
@@ -131,6 +131,11 @@ class EraseConfig:
     + this), the pads' inner faces at 0 (the gripper frame's origin must be the tool centre point)."""
     harmonise: bool = True
     """Carry the frame's shading at the hole's border (a moving shadow, exposure) into the rendered fill."""
+    shadow_fill: bool = True
+    """With --gripper-mjcf and a shadow-casting light in it: the background NeRF learns the table lit (its pixels
+    in the gripper's shadow, by a ray test against the gripper's boxes, divided by the shadow's darkness measured
+    on the table), and the fill darkens the pixels each frame's gripper shades. Off (or no MJCF light): the NeRF
+    learns what the frames show, the moving shadow averaged in."""
     scene_occlusion: bool = True
     """Static cameras: pixels of the original's mask that show the background plate (the still scene, as seen when
     nothing covers it) are not the object (GrabCut spill), and those inside its rendered silhouette are the still

@@ -71,7 +71,7 @@ def fill_job(i: int) -> int:
     meta = w["reader"].meta
     st = _stage_ok(stage_file(w["cfg"].out, i))
     st = _masks(ep, i) if st is None else _unpack_stage(st, meta)  # deleted or corrupted since step 1
-    write_episode(w["cfg"].out, i, S.erase_episode(meta, ep, st, w["occluders"], w["bg"], w["cfg"]))
+    write_episode(w["cfg"].out, i, S.erase_episode(meta, ep, st, w["occluders"], w["bg"], w["cfg"], w["robot"]))
     return ep.num_steps
 
 

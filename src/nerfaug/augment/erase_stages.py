@@ -4,8 +4,10 @@
    gripper's MJCF also the gripper rendered in every camera (what of it stands in front of the object, and its depth).
 2. `fit_occluders`: finger masks of wrist cameras (still pixels not explained by the object) and background
    plates of static cameras, from frames of all episodes (without the MJCF these are also the occluder masks).
-3. `fit_background`: the background NeRF on all frames with object and gripper pixels left out.
-4. `erase_episode`: final masks and object-free frames of one episode.
+3. `fit_background`: the background NeRF on all frames with object and gripper pixels left out; with the MJCF's
+   shadow-casting light, on the table lit (the gripper's moving shadow divided out where a ray test finds it).
+4. `erase_episode`: final masks and object-free frames of one episode (a lit background's fill takes each frame's
+   gripper shadow back: `shadow_fill`).
 """
 
 from __future__ import annotations
@@ -214,9 +216,10 @@ def occluder_masks(cam, occ, frames: np.ndarray, opening: np.ndarray, mask_obj: 
     return robot_masks(frames, plate, valid, cfg.gripper_change_threshold, exclude=(mask_obj > 0).astype(np.uint8))
 
 
-def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> BackgroundModel:
-    """Train the background NeRF on the sampled frames with object (grown 3 px) and occluder pixels left out."""
-    groups, box_poses, dirs = [], [], {}
+def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None, renderers: dict | None = None) -> BackgroundModel:
+    """Train the background NeRF on the sampled frames with object (grown 3 px) and occluder pixels left out; with
+    the gripper's renderers (MJCF) and cfg.shadow_fill, on the table lit (`_lift_gripper_shadow`)."""
+    groups, box_poses, dirs, used = [], [], {}, {}
     for cam in meta.cameras:
         s = samples[cam.name]
         frames = np.concatenate(s["frames"])
@@ -228,6 +231,12 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
         occ = occluder_masks(cam, occluders[cam.name], frames, opening, mask, cfg, robot)
         bad = np.stack([cv2.dilate((m > 0).astype(np.uint8), _disk(3)) for m in mask]) | (occ > 0)
         bad |= np.concatenate(s["front"]) > 0  # things in front of the object come and go (a pear carried over it)
+        used[cam.name] = (frames, bad)
+    k = _lift_gripper_shadow(meta, samples, used, renderers) if cfg.shadow_fill and renderers else None
+    for cam in meta.cameras:
+        if cam.name not in used:
+            continue
+        (frames, bad), s = used[cam.name], samples[cam.name]
         d = unit_rays_cam(cam.intrinsics)
         dirs[cam.name] = d
         T_wc = np.concatenate(s["T_world_cam"])
@@ -238,7 +247,66 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None) -> 
     T_all = np.concatenate([p for p, _ in box_poses])
     d_few = box_poses[0][1][::8, ::8].reshape(-1, 3)
     lo, hi = auto_box(T_all, d_few, meta.support_z, cfg.bg_height_m, cfg.bg_max_extent_m)
-    return train_background(RaySet(groups), lo, hi, cfg.background_options(), cfg.device, progress)
+    bg = train_background(RaySet(groups), lo, hi, cfg.background_options(), cfg.device, progress)
+    bg.shadow_darkness = k
+    return bg
+
+
+def _lift_gripper_shadow(meta, samples: dict, used: dict, renderers: dict) -> float | None:
+    """Divide the table pixels in the gripper's shadow by its darkness, in place in used {cam: (frames, bad)}, so
+    the background NeRF learns the table lit and not the moving shadow averaged in (the fill puts each frame's
+    shadow back: `shadow_fill`). The darkness is pooled over every sampled frame (one light, one room). -> the
+    darkness, or None (no shadow-casting light, too little table in and out of the shadow to measure it)."""
+    from nerfaug.augment import gripper_shadow as GS
+
+    r = next(iter(renderers.values()))
+    light = r.shadow_light()
+    if light is None:
+        return None
+    shaded, lit, boxes = [], [], {}
+    for cam in meta.cameras:
+        if cam.name not in used:
+            continue
+        s, (frames, bad) = samples[cam.name], used[cam.name]
+        T_wg = np.concatenate(s["T_world_gripper"])
+        boxes[cam.name] = r.geom_boxes(T_wg, np.concatenate(s["opening"]))
+        sh, li = GS.table_samples(frames, bad, np.concatenate(s["T_world_cam"]), np.linalg.inv(cam.intrinsics.K),
+                                  T_wg[:, :2, 3], meta.support_z, light, boxes[cam.name])
+        shaded.append(sh)
+        lit.append(li)
+    k = GS.darkness(torch.cat(shaded), torch.cat(lit)) if shaded else None
+    if k is None:
+        return None
+    for cam in meta.cameras:
+        if cam.name not in used:
+            continue
+        frames, bad = used[cam.name]
+        T, H, W = bad.shape
+        hit = GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), np.concatenate(samples[cam.name]["T_world_cam"]),
+                                H, W, meta.support_z, light, boxes[cam.name], ~bad)
+        frames[hit] = np.clip(frames[hit].astype(np.float32) / k + 0.5, 0, 255).astype(np.uint8)
+    return k
+
+
+def shadow_fill(fill: np.ndarray, where: np.ndarray, bg: BackgroundModel, renderer, cam, T_world_gripper: np.ndarray,
+                opening: np.ndarray, T_world_cam: np.ndarray, support_z: float) -> np.ndarray:
+    """A background trained lit (bg.shadow_darkness set) -> its render `fill` uint8 [T, H, W, 3] darkened at the
+    pixels of `where` (bool [T, H, W]) that the gripper, posed at T_world_gripper [T, 4, 4] and opening [T], shades;
+    unchanged otherwise (no darkness, no renderer, no light)."""
+    from nerfaug.augment import gripper_shadow as GS
+
+    k = getattr(bg, "shadow_darkness", None)
+    light = renderer.shadow_light() if renderer is not None and k is not None else None
+    if light is None or not where.any():
+        return fill
+    ts = np.flatnonzero(where.any(axis=(1, 2)))
+    T, H, W = where.shape
+    hit = np.zeros(where.shape, bool)
+    hit[ts] = GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), T_world_cam[ts], H, W, support_z, light,
+                                renderer.geom_boxes(T_world_gripper[ts], opening[ts]), where[ts])
+    out = fill.copy()
+    out[hit] = (fill[hit].astype(np.float32) * k + 0.5).astype(np.uint8)
+    return out
 
 
 def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region: np.ndarray, dirs: np.ndarray,
@@ -265,7 +333,8 @@ def render_background(bg: BackgroundModel, intr, T_world_cam: np.ndarray, region
     return out
 
 
-def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg) -> dict:
+def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | None, cfg,
+                  renderers: dict | None = None) -> dict:
     """-> the cache entry of one episode: object_free, mask_object, mask_gripper (everything in front of the object:
     fingers or robot, the stage's `front` pixels, and in static cameras the still scene where it hides the object:
     `_hidden_by_scene`, `_grow_scene`), depth_gripper (z-depth in metres of the visible fingers, of the whole
@@ -299,6 +368,8 @@ def erase_episode(meta, ep, stage: dict, occluders: dict, bg: BackgroundModel | 
                 need = hole | (np.stack([cv2.dilate(h.astype(np.uint8), _disk(_RING_PX)) > 0 for h in hole]) & known)
             fill = render_background(bg, cam.intrinsics, poses[cam.name], need, unit_rays_cam(cam.intrinsics),
                                      cfg.device)
+            fill = shadow_fill(fill, need, bg, (renderers or {}).get(cam.name), cam, ep.T_world_gripper,
+                               ep.gripper_opening, poses[cam.name], meta.support_z)
             if cam.mount == "static" and cfg.static_plate:
                 plate, valid = occluders[cam.name]
                 fill = np.where(valid[None, ..., None], plate[None], fill)

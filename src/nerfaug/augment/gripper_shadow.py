@@ -187,3 +187,21 @@ def episode_darkness(renderer, frames: dict, exclude: dict, T_world_cam: dict, K
         shaded.append(sh)
         lit.append(li)
     return darkness(torch.cat(shaded), torch.cat(lit))
+
+
+def floor_shadowed(K_inv: np.ndarray, T_world_cam: np.ndarray, H: int, W: int, support_z: float, light, boxes,
+                   where: np.ndarray) -> np.ndarray:
+    """bool [B, H, W]: pixels (of `where`, bool [B, H, W]) whose ray meets the support plane at a point the
+    gripper's boxes (as `shade`, for these B frames) hide from the light. The plane stands in for the surface: the
+    background's depth is not known before its NeRF is trained, and the hole pixels it fills are mostly table."""
+    pts, valid = plane_hits(torch.as_tensor(K_inv, dtype=torch.float32),
+                            torch.as_tensor(T_world_cam, dtype=torch.float32), H, W, support_z)
+    use = valid & torch.as_tensor(np.asarray(where, bool))
+    src = torch.as_tensor(light[0], dtype=torch.float32)
+    c, R, h = (torch.as_tensor(x, dtype=torch.float32) for x in boxes)
+    out = torch.zeros(use.shape, dtype=torch.bool)
+    for b in range(len(use)):
+        idx = torch.nonzero(use[b].reshape(-1)).squeeze(-1)
+        if idx.numel():
+            out[b].view(-1)[idx[segment_blocked(pts[b].reshape(-1, 3)[idx], src, light[1], c[b], R[b], h)]] = True
+    return out.numpy()

@@ -147,7 +147,7 @@ def render_episode(model, meta, episode, cache_entry: dict, opts: RenderOptions,
         if refit is not None and cam.name in refit.renderers and occ is not None:
             grip, _, grip_z = refit.renderers[cam.name].render(episode.T_world_gripper, w_new, colour=False, whole=True)
             bg, occ, occ_depth = _refit_fingers(refit, cam, episode, w_new, poses[cam.name], bg, occ, occ_depth, opts,
-                                                grip, cache_entry["mask_object"][cam.name] > 127)
+                                                grip, cache_entry["mask_object"][cam.name] > 127, meta.support_z)
             occ, occ_depth = _whole_gripper(grip, grip_z, occ, occ_depth, opts)
         frames[cam.name], masks[cam.name] = _render_camera(
             model, cam.intrinsics, T_oc, noise, poses[cam.name], T_wo, bg, occ, occ_depth, gain, meta.support_z, opts,
@@ -262,7 +262,7 @@ def _rendered_depth(mask, z, opts):
     return np.where(mask, np.maximum(z - opts.finger_depth_bias_m, 1e-4), 0.0)
 
 
-def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts, grip, original):
+def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_depth, opts, grip, original, support_z):
     """The demo's fingers moved to the novel object's width (w_new) in the frames where the two openings differ,
     drawn with the demo's own finger pixels where it shows them (`fingers.carry_demo_fingers`; original: bool
     [T, H, W], the original object in front), else as rendered; grip: the whole gripper's mask at w_new, whose
@@ -285,10 +285,12 @@ def _refit_fingers(refit: FingerRefit, cam, episode, w_new, T_wc, bg, occ, occ_d
     left, redraw = Fg.moved(old, new)
     left &= ~grip[ts]
     if refit.background is not None:
-        from nerfaug.augment.erase_stages import render_background
+        from nerfaug.augment.erase_stages import render_background, shadow_fill
         from nerfaug.inpaint.train import unit_rays_cam
 
         fill = render_background(refit.background, cam.intrinsics, T_wc[ts], left, unit_rays_cam(cam.intrinsics), opts.device)
+        # a background learnt lit takes the moved fingers' shadow, as erase's fill takes the demo's
+        fill = shadow_fill(fill, left, refit.background, r, cam, T_wg, w_new[ts], T_wc[ts], support_z)
     else:
         hole = left | old | new  # inpainted from the background only
         fill = np.stack([cv2.inpaint(f, m.astype(np.uint8), 3, cv2.INPAINT_TELEA) for f, m in zip(bg[ts], hole)])

@@ -32,7 +32,8 @@ VERSION = 1
 
 class BackgroundModel(nn.Module):
     """Field over [box_min, box_max] (world, metres; box_min z is the opaque floor) + far field + occupancy
-    grid [G, G, G] (bool)."""
+    grid [G, G, G] (bool); shadow_darkness: the gripper shadow's darkness its training frames were divided by where
+    it fell (None: trained on the frames as they are)."""
 
     def __init__(self, box_min, box_max, spec: FieldSpec, env_res: tuple[int, int] = (32, 64), occ_res: int = 64):
         super().__init__()
@@ -44,6 +45,7 @@ class BackgroundModel(nn.Module):
             self.field.mlp[-1].bias[0] = -9.0
         self.env = nn.Parameter(torch.zeros(1, 3, *env_res))
         self.register_buffer("occ", torch.ones(occ_res, occ_res, occ_res, dtype=torch.bool))
+        self.shadow_darkness: float | None = None  # set when it learnt the table lit (the gripper's shadow lifted)
 
     @property
     def box_min(self) -> torch.Tensor:
@@ -89,7 +91,8 @@ class BackgroundModel(nn.Module):
         path.mkdir(parents=True, exist_ok=True)
         save_file({k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}, str(path / "background.safetensors"))
         cfg = {"format": FORMAT, "version": VERSION, "spec": self.spec.to_dict(), "env_res": list(self.env_res),
-               "occ_res": self.occ_res, "box_min": self.box_min.tolist(), "box_max": self.box_max.tolist()}
+               "occ_res": self.occ_res, "box_min": self.box_min.tolist(), "box_max": self.box_max.tolist(),
+               "shadow_darkness": self.shadow_darkness}
         (path / "background.json").write_text(json.dumps(cfg, indent=2))
 
     @staticmethod
@@ -102,6 +105,7 @@ class BackgroundModel(nn.Module):
             m = BackgroundModel(cfg["box_min"], cfg["box_max"], FieldSpec.from_dict(cfg["spec"]),
                                 tuple(cfg["env_res"]), cfg["occ_res"])
             m.load_state_dict(load_file(str(path / "background.safetensors")))
+            m.shadow_darkness = cfg.get("shadow_darkness")
         except (OSError, KeyError, ValueError, RuntimeError, json.JSONDecodeError) as e:
             raise ValueError(f"background model at {path} is missing or corrupt: {e}") from None
         return m.to(device).eval()
