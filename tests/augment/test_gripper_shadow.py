@@ -99,6 +99,14 @@ def test_the_floor_under_a_box_is_shadowed_pixel_by_pixel():
     up = T_world_cam.copy()
     up[:3, :3] = np.diag([1.0, 1.0, 1.0])  # looking up: no ray meets the floor
     assert not GS.floor_shadowed(np.linalg.inv(intr.K), up[None], 64, 64, 0.0, ((0.0, 0.0, 2.0), False), box, where).any()
+    # a block 20 cm tall on the floor's +x half (columns 32..: x > 0) hides the plane from those rays: left out;
+    # density within 1 cm of the floor (the table's own) hides nothing
+    block = lambda x: (x[..., 0] > 0) & (x[..., 2] < 0.2)
+    want[:, 32:] = False
+    for occupied, expect in ((block, want), (lambda x: x[..., 2] < 0.005, got[0])):
+        got2 = GS.floor_shadowed(np.linalg.inv(intr.K), T_world_cam[None], 64, 64, 0.0, ((0.0, 0.0, 2.0), False), box,
+                                 where, occupied)
+        np.testing.assert_array_equal(got2[0], expect)
 
 
 def test_the_darkness_is_read_off_a_table_shadow():

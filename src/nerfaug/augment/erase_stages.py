@@ -218,7 +218,7 @@ def occluder_masks(cam, occ, frames: np.ndarray, opening: np.ndarray, mask_obj: 
 
 def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None, renderers: dict | None = None) -> BackgroundModel:
     """Train the background NeRF on the sampled frames with object (grown 3 px) and occluder pixels left out; with
-    the gripper's renderers (MJCF) and cfg.shadow_fill, on the table lit (`_lift_gripper_shadow`)."""
+    the gripper's renderers (MJCF) and cfg.shadow_fill, on the table lit (`_gripper_shadow_lift`)."""
     groups, box_poses, dirs, used = [], [], {}, {}
     for cam in meta.cameras:
         s = samples[cam.name]
@@ -232,7 +232,7 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None, ren
         bad = np.stack([cv2.dilate((m > 0).astype(np.uint8), _disk(3)) for m in mask]) | (occ > 0)
         bad |= np.concatenate(s["front"]) > 0  # things in front of the object come and go (a pear carried over it)
         used[cam.name] = (frames, bad)
-    k = _lift_gripper_shadow(meta, samples, used, renderers) if cfg.shadow_fill and renderers else None
+    k, lift = _gripper_shadow_lift(meta, samples, used, renderers) if cfg.shadow_fill and renderers else (None, None)
     for cam in meta.cameras:
         if cam.name not in used:
             continue
@@ -247,22 +247,27 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None, ren
     T_all = np.concatenate([p for p, _ in box_poses])
     d_few = box_poses[0][1][::8, ::8].reshape(-1, 3)
     lo, hi = auto_box(T_all, d_few, meta.support_z, cfg.bg_height_m, cfg.bg_max_extent_m)
-    bg = train_background(RaySet(groups), lo, hi, cfg.background_options(), cfg.device, progress)
+    opts = cfg.background_options()
+    # the lift waits for a first occupancy grid, which says which shaded pixels show the plane (`floor_shadowed`)
+    at = (min(opts.iters - 1, max(opts.occ_warmup, opts.iters // 3)), lift) if lift else None
+    bg = train_background(RaySet(groups), lo, hi, opts, cfg.device, progress, at_step=at)
     bg.shadow_darkness = k
     return bg
 
 
-def _lift_gripper_shadow(meta, samples: dict, used: dict, renderers: dict) -> float | None:
-    """Divide the table pixels in the gripper's shadow by its darkness, in place in used {cam: (frames, bad)}, so
-    the background NeRF learns the table lit and not the moving shadow averaged in (the fill puts each frame's
-    shadow back: `shadow_fill`). The darkness is pooled over every sampled frame (one light, one room). -> the
-    darkness, or None (no shadow-casting light, too little table in and out of the shadow to measure it)."""
+def _gripper_shadow_lift(meta, samples: dict, used: dict, renderers: dict):
+    """The gripper shadow's darkness, pooled over every sampled frame (one light, one room), and lift(model): divide
+    in place the table pixels in the gripper's shadow by it (used {cam: (frames, bad)}, the training rays' own
+    memory), so the background NeRF learns the table lit and not the moving shadow averaged in (the fill puts each
+    frame's shadow back: `shadow_fill`); called during training, with the model's occupancy grid to leave out pixels
+    that show no plane. -> (k, lift), or (None, None): no shadow-casting light, too little table in and out of the
+    shadow to measure it."""
     from nerfaug.augment import gripper_shadow as GS
 
     r = next(iter(renderers.values()))
     light = r.shadow_light()
     if light is None:
-        return None
+        return None, None
     shaded, lit, boxes = [], [], {}
     for cam in meta.cameras:
         if cam.name not in used:
@@ -276,16 +281,20 @@ def _lift_gripper_shadow(meta, samples: dict, used: dict, renderers: dict) -> fl
         lit.append(li)
     k = GS.darkness(torch.cat(shaded), torch.cat(lit)) if shaded else None
     if k is None:
-        return None
-    for cam in meta.cameras:
-        if cam.name not in used:
-            continue
-        frames, bad = used[cam.name]
-        T, H, W = bad.shape
-        hit = GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), np.concatenate(samples[cam.name]["T_world_cam"]),
-                                H, W, meta.support_z, light, boxes[cam.name], ~bad)
-        frames[hit] = np.clip(frames[hit].astype(np.float32) / k + 0.5, 0, 255).astype(np.uint8)
-    return k
+        return None, None
+
+    def lift(model: BackgroundModel) -> None:
+        model.update_occupancy()
+        for cam in meta.cameras:
+            if cam.name not in used:
+                continue
+            frames, bad = used[cam.name]
+            T, H, W = bad.shape
+            hit = GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), np.concatenate(samples[cam.name]["T_world_cam"]),
+                                    H, W, meta.support_z, light, boxes[cam.name], ~bad, model.occupied)
+            frames[hit] = np.clip(frames[hit].astype(np.float32) / k + 0.5, 0, 255).astype(np.uint8)
+
+    return k, lift
 
 
 def shadow_fill(fill: np.ndarray, where: np.ndarray, bg: BackgroundModel, renderer, cam, T_world_gripper: np.ndarray,
@@ -303,7 +312,7 @@ def shadow_fill(fill: np.ndarray, where: np.ndarray, bg: BackgroundModel, render
     T, H, W = where.shape
     hit = np.zeros(where.shape, bool)
     hit[ts] = GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), T_world_cam[ts], H, W, support_z, light,
-                                renderer.geom_boxes(T_world_gripper[ts], opening[ts]), where[ts])
+                                renderer.geom_boxes(T_world_gripper[ts], opening[ts]), where[ts], bg.occupied)
     out = fill.copy()
     out[hit] = (fill[hit].astype(np.float32) * k + 0.5).astype(np.uint8)
     return out

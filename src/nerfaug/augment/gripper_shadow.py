@@ -190,18 +190,35 @@ def episode_darkness(renderer, frames: dict, exclude: dict, T_world_cam: dict, K
 
 
 def floor_shadowed(K_inv: np.ndarray, T_world_cam: np.ndarray, H: int, W: int, support_z: float, light, boxes,
-                   where: np.ndarray) -> np.ndarray:
+                   where: np.ndarray, occupied=None, above_m: float = 0.01) -> np.ndarray:
     """bool [B, H, W]: pixels (of `where`, bool [B, H, W]) whose ray meets the support plane at a point the
-    gripper's boxes (as `shade`, for these B frames) hide from the light. The plane stands in for the surface: the
-    background's depth is not known before its NeRF is trained, and the hole pixels it fills are mostly table."""
+    gripper's boxes (as `shade`, for these B frames) hide from the light. The plane stands in for the surface, so
+    with `occupied` (world points [..., 3] -> bool: the background NeRF's occupancy grid) a ray that passes an
+    occupied cell more than above_m over the plane on its way is left out: it shows a chest's floor, a pot's inside
+    or a wall, not the plane point the test is about."""
     pts, valid = plane_hits(torch.as_tensor(K_inv, dtype=torch.float32),
                             torch.as_tensor(T_world_cam, dtype=torch.float32), H, W, support_z)
     use = valid & torch.as_tensor(np.asarray(where, bool))
     src = torch.as_tensor(light[0], dtype=torch.float32)
     c, R, h = (torch.as_tensor(x, dtype=torch.float32) for x in boxes)
+    o = torch.as_tensor(T_world_cam[:, :3, 3], dtype=torch.float32)
     out = torch.zeros(use.shape, dtype=torch.bool)
     for b in range(len(use)):
         idx = torch.nonzero(use[b].reshape(-1)).squeeze(-1)
-        if idx.numel():
-            out[b].view(-1)[idx[segment_blocked(pts[b].reshape(-1, 3)[idx], src, light[1], c[b], R[b], h)]] = True
+        if not idx.numel():
+            continue
+        P = pts[b].reshape(-1, 3)[idx]
+        hit = segment_blocked(P, src, light[1], c[b], R[b], h)
+        idx, P = idx[hit], P[hit]
+        if occupied is not None and idx.numel():  # the few shaded ones only: the march is the dear part
+            idx = idx[~_blocked_above(occupied, o[b], P, support_z + above_m)]
+        out[b].view(-1)[idx] = True
     return out.numpy()
+
+
+def _blocked_above(occupied, o: torch.Tensor, P: torch.Tensor, z_min: float, n: int = 48) -> torch.Tensor:
+    """bool [M]: the segment from o [3] to P [M, 3] passes an occupied point above z = z_min (n points from 10 % of
+    the way on: what lies nearer the camera is the gripper, never the background)."""
+    s = torch.linspace(0.1, 0.995, n)
+    x = o + s[None, :, None] * (P - o)[:, None]
+    return (occupied(x) & (x[..., 2] > z_min)).any(-1)

@@ -112,10 +112,12 @@ class RaySet:
 def train_background(
     rays: RaySet, box_min: np.ndarray, box_max: np.ndarray, opts: BackgroundOptions, device: str = "cpu",
     progress: Callable[[int, float], None] | None = None,
+    at_step: tuple[int, Callable[[BackgroundModel], None]] | None = None,
 ) -> BackgroundModel:
-    """Fit the background field to the rays' colours (MSE). progress(step, loss) is called every 50 steps."""
+    """Fit the background field to the rays' colours (MSE). progress(step, loss) is called every 50 steps;
+    at_step (s, f): f(model) before step s (it may change the rays' frames in place)."""
     with flush_denormals():
-        return _train(rays, box_min, box_max, opts, device, progress)
+        return _train(rays, box_min, box_max, opts, device, progress, at_step)
 
 
 @contextlib.contextmanager
@@ -137,7 +139,7 @@ def flush_denormals(single_thread: bool = True):
         torch.set_num_threads(threads)
 
 
-def _train(rays, box_min, box_max, opts, device, progress) -> BackgroundModel:
+def _train(rays, box_min, box_max, opts, device, progress, at_step) -> BackgroundModel:
     torch.manual_seed(opts.seed)
     gen = torch.Generator().manual_seed(opts.seed)
     spec = FieldSpec(resolutions=tuple(opts.resolutions), channels=4, hidden=32)
@@ -149,6 +151,9 @@ def _train(rays, box_min, box_max, opts, device, progress) -> BackgroundModel:
     sched = torch.optim.lr_scheduler.LambdaLR(optim, lambda s: 0.1 ** min(1.0, s / opts.iters))
     model.train()
     for step in range(opts.iters):
+        if at_step is not None and step == at_step[0]:
+            with torch.no_grad():
+                at_step[1](model)
         model.field.set_progress(step / opts.iters, 0.3)
         if step >= opts.occ_warmup and (step - opts.occ_warmup) % opts.occ_every == 0:
             model.update_occupancy()
