@@ -208,12 +208,33 @@ def floor_shadowed(K_inv: np.ndarray, T_world_cam: np.ndarray, H: int, W: int, s
         if not idx.numel():
             continue
         P = pts[b].reshape(-1, 3)[idx]
+        box = _shadow_xy_box(src, light[1], c[b], R[b], h, support_z)
+        if box is not None:  # only what lies under the boxes' projected corners can be shaded
+            near = ((P[:, :2] >= box[0]) & (P[:, :2] <= box[1])).all(-1)
+            idx, P = idx[near], P[near]
         hit = segment_blocked(P, src, light[1], c[b], R[b], h)
         idx, P = idx[hit], P[hit]
         if occupied is not None and idx.numel():  # the few shaded ones only: the march is the dear part
             idx = idx[~_blocked_above(occupied, o[b], P, support_z + above_m)]
         out[b].view(-1)[idx] = True
     return out.numpy()
+
+
+def _shadow_xy_box(src: torch.Tensor, directional: bool, c: torch.Tensor, R: torch.Tensor, h: torch.Tensor, z: float,
+                   margin_m: float = 1e-3):
+    """xy bounds (lo [2], hi [2]) of the boxes' shadow on the plane z: their corners projected from the light (the
+    shadow of a convex box is the hull of its corners' shadows); None when the light is not above every corner."""
+    signs = torch.tensor([[x, y, w] for x in (-1, 1) for y in (-1, 1) for w in (-1, 1)], dtype=c.dtype)
+    X = (c[:, None] + torch.einsum("gij,gkj->gki", R, signs[None] * h[:, None])).reshape(-1, 3)
+    if directional:
+        if src[2] >= 0:
+            return None
+        xy = X[:, :2] + ((X[:, 2] - z) / -src[2])[:, None] * src[:2]
+    else:
+        if bool((src[2] <= X[:, 2]).any()):
+            return None
+        xy = src[:2] + ((src[2] - z) / (src[2] - X[:, 2]))[:, None] * (X[:, :2] - src[:2])
+    return xy.amin(0) - margin_m, xy.amax(0) + margin_m
 
 
 def _blocked_above(occupied, o: torch.Tensor, P: torch.Tensor, z_min: float, n: int = 48) -> torch.Tensor:

@@ -116,8 +116,21 @@ def train_background(
 ) -> BackgroundModel:
     """Fit the background field to the rays' colours (MSE). progress(step, loss) is called every 50 steps;
     at_step (s, f): f(model) before step s (it may change the rays' frames in place)."""
+    threads = torch.get_num_threads()
+    if at_step is not None:  # the hook runs on the caller's threads, not on training's one
+        s, f = at_step
+        at_step = (s, lambda model: _with_threads(threads, f, model))
     with flush_denormals():
         return _train(rays, box_min, box_max, opts, device, progress, at_step)
+
+
+def _with_threads(n: int, f, *args):
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        return f(*args)
+    finally:
+        torch.set_num_threads(old)
 
 
 @contextlib.contextmanager
