@@ -99,6 +99,11 @@ def test_the_floor_under_a_box_is_shadowed_pixel_by_pixel():
     up = T_world_cam.copy()
     up[:3, :3] = np.diag([1.0, 1.0, 1.0])  # looking up: no ray meets the floor
     assert not GS.floor_shadowed(np.linalg.inv(intr.K), up[None], 64, 64, 0.0, ((0.0, 0.0, 2.0), False), box, where).any()
+    # a directional light travelling straight down shades the box's footprint: |x| < 0.1, columns 24..39
+    down = GS.floor_shadowed(np.linalg.inv(intr.K), T_world_cam[None], 64, 64, 0.0, ((0.0, 0.0, -1.0), True), box, where)
+    foot = np.zeros((64, 64), bool)
+    foot[24:40, 24:40] = True
+    np.testing.assert_array_equal(down[0], foot)
     # a block 20 cm tall on the floor's +x half (columns 32..: x > 0) hides the plane from those rays: left out;
     # density within 1 cm of the floor (the table's own) hides nothing
     block = lambda x: (x[..., 0] > 0) & (x[..., 2] < 0.2)
