@@ -133,8 +133,9 @@ class EraseConfig:
     """Carry the frame's shading at the hole's border (a moving shadow, exposure) into the rendered fill."""
     shadow_fill: bool = True
     """With --gripper-mjcf and a shadow-casting light in it: the background NeRF learns the table lit (its pixels
-    in the gripper's shadow, by a ray test against the gripper's boxes, divided by the shadow's darkness measured
-    on the table), and the fill darkens the pixels each frame's gripper shades. Off (or no MJCF light): the NeRF
+    in the gripper's shadow, by a ray test against the gripper's boxes on the table plane, divided by the shadow's
+    darkness measured on the table; rays that pass the NeRF's occupied cells over the plane, a chest's floor or a
+    pot's inside, are left as they are), and the fill darkens the pixels each frame's gripper shades. Off (or no MJCF light): the NeRF
     learns what the frames show, the moving shadow averaged in."""
     scene_occlusion: bool = True
     """Static cameras: pixels of the original's mask that show the background plate (the still scene, as seen when
