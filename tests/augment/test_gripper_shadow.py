@@ -135,6 +135,19 @@ def test_the_darkness_is_read_off_a_table_shadow():
     assert GS.darkness(sh, li) == pytest.approx(101 / 201, abs=0.01)
     sh, li = GS.table_samples(frame, ~none, T_world_cam[None], K_inv, np.zeros((1, 2)), 0.0, light, box, stride=1)
     assert GS.darkness(sh, li) is None  # everything excluded: nothing to measure
+    # a wider box, and a dark chest (30) under 60 % of its shadow (x > -edge / 5): read as table it drags
+    # the darkness under its floor, 0.2 (what place_in_chest's erase read before the occupancy); its pixels' rays
+    # pass occupied cells over the plane, so with the occupancy they are left out and it reads 101 / 201 again
+    c2, R2, h2 = _box((0.0, 0.0, 0.2), (0.105, 0.105, 0.01))
+    box2, edge2 = (c2[None].numpy(), R2[None].numpy(), h2.numpy()), 0.105 * 10 / 9.79
+    x, y = pts[0, ..., 0].numpy(), pts[0, ..., 1].numpy()
+    shadow2 = (np.abs(x) < edge2) & (np.abs(y) < edge2)
+    chest = shadow2 & (x > -edge2 / 5)
+    dark = np.where(chest, 30, np.where(shadow2, 100, 200)).astype(np.uint8)[None, ..., None].repeat(3, -1)
+    args = (T_world_cam[None], K_inv, np.zeros((1, 2)), 0.0, light, box2, 1)
+    assert GS.darkness(*GS.table_samples(dark, none, *args)) == GS.DARKNESS_RANGE[0]
+    occupied = lambda p: (p[..., 0] > -edge2 / 5) & (p[..., 0].abs() < edge2) & (p[..., 1].abs() < edge2) & (p[..., 2] < 0.05)  # noqa: E731
+    assert GS.darkness(*GS.table_samples(dark, none, *args, occupied=occupied)) == pytest.approx(101 / 201, abs=0.01)
 
 
 def test_a_face_turned_from_the_light_darkens_less():

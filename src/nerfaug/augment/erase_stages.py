@@ -232,7 +232,7 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None, ren
         bad = np.stack([cv2.dilate((m > 0).astype(np.uint8), _disk(3)) for m in mask]) | (occ > 0)
         bad |= np.concatenate(s["front"]) > 0  # things in front of the object come and go (a pear carried over it)
         used[cam.name] = (frames, bad)
-    k, lift = _gripper_shadow_lift(meta, samples, used, renderers) if cfg.shadow_fill and renderers else (None, None)
+    lift = _gripper_shadow_lift(meta, samples, used, renderers) if cfg.shadow_fill and renderers else None
     for cam in meta.cameras:
         if cam.name not in used:
             continue
@@ -248,53 +248,51 @@ def fit_background(meta, samples: dict, occluders: dict, cfg, progress=None, ren
     d_few = box_poses[0][1][::8, ::8].reshape(-1, 3)
     lo, hi = auto_box(T_all, d_few, meta.support_z, cfg.bg_height_m, cfg.bg_max_extent_m)
     opts = cfg.background_options()
-    # the lift waits for a first occupancy grid, which says which shaded pixels show the plane (`floor_shadowed`)
-    at = (min(opts.iters - 1, max(opts.occ_warmup, opts.iters // 3)), lift) if lift else None
+    # the lift waits for a first occupancy grid, which says which pixels show the plane (`floor_shadowed`)
+    k = []
+    at = (min(opts.iters - 1, max(opts.occ_warmup, opts.iters // 3)), lambda m: k.append(lift(m))) if lift else None
     bg = train_background(RaySet(groups), lo, hi, opts, cfg.device, progress, at_step=at)
-    bg.shadow_darkness = k
+    bg.shadow_darkness = k[0] if k else None
     return bg
 
 
 def _gripper_shadow_lift(meta, samples: dict, used: dict, renderers: dict):
-    """The gripper shadow's darkness, pooled over every sampled frame (one light, one room), and lift(model): divide
-    in place the table pixels in the gripper's shadow by it (used {cam: (frames, bad)}, the training rays' own
-    memory), so the background NeRF learns the table lit and not the moving shadow averaged in (the fill puts each
-    frame's shadow back: `shadow_fill`); called during training, with the model's occupancy grid to leave out pixels
-    that show no plane. -> (k, lift), or (None, None): no shadow-casting light, too little table in and out of the
-    shadow to measure it."""
+    """lift(model), called during training with the model's first occupancy grid (which leaves out pixels that show
+    no plane: a chest's floor, a pot's inside): measure the gripper shadow's darkness on the table, pooled over every
+    sampled frame (one light, one room), and divide the table pixels in the shadow by it in place (used {cam:
+    (frames, bad)}, the training rays' own memory), so the background NeRF learns the table lit and not the moving
+    shadow averaged in (the fill puts each frame's shadow back: `shadow_fill`). -> lift, which returns the darkness,
+    or None (no shadow-casting light; from lift: too little table in and out of the shadow to measure it)."""
     from nerfaug.augment import gripper_shadow as GS
 
     r = next(iter(renderers.values()))
     light = r.shadow_light()
     if light is None:
-        return None, None
-    shaded, lit, boxes = [], [], {}
-    for cam in meta.cameras:
-        if cam.name not in used:
-            continue
-        s, (frames, bad) = samples[cam.name], used[cam.name]
-        T_wg = np.concatenate(s["T_world_gripper"])
-        boxes[cam.name] = r.geom_boxes(T_wg, np.concatenate(s["opening"]))
-        sh, li = GS.table_samples(frames, bad, np.concatenate(s["T_world_cam"]), np.linalg.inv(cam.intrinsics.K),
-                                  T_wg[:, :2, 3], meta.support_z, light, boxes[cam.name])
-        shaded.append(sh)
-        lit.append(li)
-    k = GS.darkness(torch.cat(shaded), torch.cat(lit)) if shaded else None
-    if k is None:
-        return None, None
+        return None
+    cams = [c for c in meta.cameras if c.name in used]
+    T_wg = {c.name: np.concatenate(samples[c.name]["T_world_gripper"]) for c in cams}
+    T_wc = {c.name: np.concatenate(samples[c.name]["T_world_cam"]) for c in cams}
+    boxes = {c.name: r.geom_boxes(T_wg[c.name], np.concatenate(samples[c.name]["opening"])) for c in cams}
 
-    def lift(model: BackgroundModel) -> None:
+    def lift(model: BackgroundModel) -> float | None:
         model.update_occupancy()
-        for cam in meta.cameras:
-            if cam.name not in used:
-                continue
-            frames, bad = used[cam.name]
+        shaded, lit = [], []
+        for c in cams:
+            frames, bad = used[c.name]
+            sh, li = GS.table_samples(frames, bad, T_wc[c.name], np.linalg.inv(c.intrinsics.K), T_wg[c.name][:, :2, 3],
+                                      meta.support_z, light, boxes[c.name], occupied=model.occupied)
+            shaded.append(sh)
+            lit.append(li)
+        k = GS.darkness(torch.cat(shaded), torch.cat(lit)) if shaded else None
+        for c in cams if k is not None else []:
+            frames, bad = used[c.name]
             T, H, W = bad.shape
-            hit = GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), np.concatenate(samples[cam.name]["T_world_cam"]),
-                                    H, W, meta.support_z, light, boxes[cam.name], ~bad, model.occupied)
+            hit = GS.floor_shadowed(np.linalg.inv(c.intrinsics.K), T_wc[c.name], H, W, meta.support_z, light,
+                                    boxes[c.name], ~bad, model.occupied)
             frames[hit] = np.clip(frames[hit].astype(np.float32) / k + 0.5, 0, 255).astype(np.uint8)
+        return k
 
-    return k, lift
+    return lift
 
 
 def shadow_fill(fill: np.ndarray, where: np.ndarray, bg: BackgroundModel, renderer, cam, T_world_gripper: np.ndarray,

@@ -26,6 +26,7 @@ from nerfaug.augment.composite import plane_hits
 MIN_TABLE_PX = 300  # shaded and lit table pixels each needed to measure the darkness
 DARKNESS_RANGE = (0.2, 1.0)
 TABLE_RADIUS_M = 0.15
+ABOVE_PLANE_M = 0.01  # occupied cells this far over the plane hide it (a chest's floor; the table's own density is lower)
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
 
 
@@ -123,13 +124,14 @@ def _normals(P: torch.Tensor, i: torch.Tensor, depth: torch.Tensor, W: int, H: i
 
 
 def table_samples(frames_u8: np.ndarray, exclude: np.ndarray, T_world_cam: np.ndarray, K_inv: np.ndarray,
-                  xy_obj: np.ndarray, support_z: float, light, boxes, stride: int = 0):
+                  xy_obj: np.ndarray, support_z: float, light, boxes, stride: int = 0, occupied=None):
     """Luminance of table pixels in object-free frames that the gripper shades, and of those it leaves lit -> two
     float tensors (pooled by the caller over cameras, see `darkness`).
 
     frames_u8 [B, H, W, 3]; exclude [B, H, W] bool (the erased object, the gripper); xy_obj [B, 2] the object's
     position (only table points within TABLE_RADIUS_M of it: the same light, no far clutter); boxes as `shade`
-    for these B frames; every `stride`-th pixel row and column (0: about 64 samples across the width)."""
+    for these B frames; every `stride`-th pixel row and column (0: about 64 samples across the width); with
+    `occupied`, pixels whose ray passes the background's occupied cells over the plane are no table (`floor_shadowed`)."""
     B, H, W = exclude.shape
     stride = stride or max(1, W // 64)
     pts, valid = plane_hits(torch.as_tensor(K_inv, dtype=torch.float32),
@@ -140,9 +142,12 @@ def table_samples(frames_u8: np.ndarray, exclude: np.ndarray, T_world_cam: np.nd
     lum = torch.as_tensor(frames_u8[:, ::stride, ::stride].astype(np.float32) @ _LUMA)
     src = torch.as_tensor(light[0], dtype=torch.float32)
     c, R, h = (torch.as_tensor(x, dtype=torch.float32) for x in boxes)
+    o = torch.as_tensor(T_world_cam[:, :3, 3], dtype=torch.float32)
     shaded, lit = [torch.zeros(0)], [torch.zeros(0)]
     for b in range(B):
         idx = torch.nonzero(use[b].reshape(-1)).squeeze(-1)
+        if occupied is not None and idx.numel():
+            idx = idx[~_blocked_above(occupied, o[b], pts[b].reshape(-1, 3)[idx], support_z + ABOVE_PLANE_M)]
         if idx.numel():
             hit = segment_blocked(pts[b].reshape(-1, 3)[idx], src, light[1], c[b], R[b], h)
             y = lum[b].reshape(-1)[idx]
@@ -190,7 +195,7 @@ def episode_darkness(renderer, frames: dict, exclude: dict, T_world_cam: dict, K
 
 
 def floor_shadowed(K_inv: np.ndarray, T_world_cam: np.ndarray, H: int, W: int, support_z: float, light, boxes,
-                   where: np.ndarray, occupied=None, above_m: float = 0.01) -> np.ndarray:
+                   where: np.ndarray, occupied=None, above_m: float = ABOVE_PLANE_M) -> np.ndarray:
     """bool [B, H, W]: pixels (of `where`, bool [B, H, W]) whose ray meets the support plane at a point the
     gripper's boxes (as `shade`, for these B frames) hide from the light. The plane stands in for the surface, so
     with `occupied` (world points [..., 3] -> bool: the background NeRF's occupancy grid) a ray that passes an
