@@ -284,9 +284,11 @@ def _gripper_shadow_lift(meta, samples: dict, used: dict, renderers: dict):
             shaded.append(sh)
             lit.append(li)
         k = GS.darkness(torch.cat(shaded), torch.cat(lit)) if shaded else None
-        for c in cams if k is not None else []:
+        if k is None:
+            return None
+        for c in cams:
             frames, bad = used[c.name]
-            T, H, W = bad.shape
+            _, H, W = bad.shape
             hit = GS.floor_shadowed(np.linalg.inv(c.intrinsics.K), T_wc[c.name], H, W, meta.support_z, light,
                                     boxes[c.name], ~bad, model.occupied)
             frames[hit] = np.clip(frames[hit].astype(np.float32) / k + 0.5, 0, 255).astype(np.uint8)
@@ -307,7 +309,7 @@ def shadow_fill(fill: np.ndarray, where: np.ndarray, bg: BackgroundModel, render
     if light is None or not where.any():
         return fill
     ts = np.flatnonzero(where.any(axis=(1, 2)))
-    T, H, W = where.shape
+    _, H, W = where.shape
     hit = np.zeros(where.shape, bool)
     hit[ts] = GS.floor_shadowed(np.linalg.inv(cam.intrinsics.K), T_world_cam[ts], H, W, support_z, light,
                                 renderer.geom_boxes(T_world_gripper[ts], opening[ts]), where[ts], bg.occupied)
