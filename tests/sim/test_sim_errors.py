@@ -52,6 +52,10 @@ def test_capture_config_errors():
         CaptureConfig(out=Path("x"), views=2)
     with pytest.raises(ValueError, match="unknown object"):
         CaptureConfig(out=Path("x"), object="nope")
+    with pytest.raises(ValueError, match="or both 0"):  # one ring given, the other framed: ambiguous
+        CaptureConfig(out=Path("x"), distance_near=0.2)
+    with pytest.raises(ValueError, match="--distance-near"):
+        CaptureConfig(out=Path("x"), distance_near=0.3, distance_far=0.2)
 
 
 def test_gripper_mjcf_of_a_static_only_dataset_renders_its_static_camera(tmp_path):

@@ -43,10 +43,12 @@ class CaptureConfig:
     """Image width (pixels)."""
     height: int = 128
     """Image height (pixels)."""
-    distance_near: float = 0.22
-    """Camera-to-object-centre distance of the close ring (m)."""
-    distance_far: float = 0.42
-    """Camera-to-object-centre distance of the far ring (m)."""
+    distance_near: float = 0.0
+    """Camera-to-object-centre distance of the close ring (m); 0 = framed: the object's bounding sphere fills
+    `NEAR_FILL` of the frame's height, as a user moving the wrist camera close would (the arm's views at a grasp
+    see the object that close)."""
+    distance_far: float = 0.0
+    """Camera-to-object-centre distance of the far ring (m); 0 = framed, the sphere fills `FAR_FILL`."""
     elevation_min_deg: float = 12.0
     """Lowest camera elevation above the table plane (degrees)."""
     elevation_max_deg: float = 75.0
@@ -68,12 +70,24 @@ class CaptureConfig:
             get_object(self.object, self.object_scale)
         if not 8 <= self.views <= 2000:
             raise ValueError(f"--views must be within 8..2000, got {self.views}")
-        if not 0.08 <= self.distance_near <= self.distance_far <= 1.5:
-            raise ValueError("need 0.08 <= --distance-near <= --distance-far <= 1.5 (metres)")
+        near, far = self.distance_near, self.distance_far
+        if (near, far) != (0.0, 0.0) and not 0.08 <= near <= far <= 1.5:
+            raise ValueError("need 0.08 <= --distance-near <= --distance-far <= 1.5 (metres), or both 0 (framed by "
+                             f"the object's size), got {near}, {far}")
         if not 5 <= self.elevation_min_deg <= self.elevation_max_deg <= 89:
             raise ValueError("need 5 <= --elevation-min-deg <= --elevation-max-deg <= 89 (degrees above the table)")
         if not (16 <= self.width <= 1024 and 16 <= self.height <= 1024):
             raise ValueError(f"image size {self.width}x{self.height} must be within 16..1024 pixels")
+
+
+NEAR_FILL, FAR_FILL = 0.8, 0.4  # the bounding sphere's diameter over the frame's height, near and far ring
+
+
+def framed_distances(radius_m: float, intr: Intrinsics) -> tuple[float, float]:
+    """Distances (m) at which a sphere of `radius_m` spans NEAR_FILL and FAR_FILL of the frame's height,
+    kept within 0.08..1.5 m."""
+    half = 0.5 * intr.height / intr.fy  # tan(fovy / 2)
+    return tuple(float(np.clip(radius_m / (f * half), 0.08, 1.5)) for f in (NEAR_FILL, FAR_FILL))
 
 
 def spiral_poses(centre: np.ndarray, n: int, d_near: float, d_far: float, el_min: float, el_max: float,
@@ -170,7 +184,9 @@ def capture(cfg: CaptureConfig) -> Path:
     d = mujoco.MjData(m)
     T_gc = T_gripper_cam_default()
     centre = (T_world_obj @ np.r_[0.5 * (obj.bounds_min + obj.bounds_max), 1.0])[:3]
-    poses = spiral_poses(centre, cfg.views, cfg.distance_near, cfg.distance_far, cfg.elevation_min_deg,
+    near, far = (cfg.distance_near, cfg.distance_far) if cfg.distance_far > 0 else \
+        framed_distances(0.5 * float(np.linalg.norm(obj.bounds_max - obj.bounds_min)), intr)
+    poses = spiral_poses(centre, cfg.views, near, far, cfg.elevation_min_deg,
                          cfg.elevation_max_deg, phase=rng.uniform(0, 2 * math.pi))
     grip_bodies = {b for b in range(m.nbody) if m.body(b).name.startswith("gripper")}
     if not cfg.show_gripper:
@@ -193,7 +209,8 @@ def capture(cfg: CaptureConfig) -> Path:
     cap = Capture(np.stack(images), poses, [intr] * len(poses), roi=roi,
                   depths=np.stack(depths).astype(np.float32) if cfg.depth else None,
                   extra_meta={"source": "nerfaug sim capture", "object": obj.name, "camera": "wrist (D455-like)",
-                              "T_gripper_cam": T_gc.tolist(), "ground_truth": "gt_* files: evaluation only"})
+                              "T_gripper_cam": T_gc.tolist(), "distances_m": [round(near, 4), round(far, 4)],
+                              "ground_truth": "gt_* files: evaluation only"})
     out = write_capture(cfg.out, cap, overwrite=cfg.overwrite)
     rgb, alpha = render_object_only(cfg.object, intr, poses, T_world_obj, cfg.object_scale)
     (out / "gt_masks").mkdir()
