@@ -24,3 +24,19 @@ def test_config_errors_say_how_to_fix():
         TrainConfig(datasets=())
     with pytest.raises(ValueError, match="EvalConfig.trials"):
         EvalConfig(policy=Path("p"), trials=0)
+
+
+def test_eval_strip_needs_a_png_and_is_written_as_one(tmp_path):
+    import imageio.v3 as iio
+    import numpy as np
+
+    from nerfaug.policy.commands import save_trial_strip
+
+    with pytest.raises(ValueError, match="EvalConfig.strip.*png"):
+        EvalConfig(policy=Path("p"), strip=Path("trials.gif"))
+    frames = [np.full((8, 8, 3), v, np.uint8) for v in range(8)]
+    save_trial_strip(tmp_path / "sub" / "trials.png", [({"seed": 3, "success": False, "steps": 5}, frames),
+                                                       ({"seed": 2, "success": True, "steps": 3}, frames)])
+    img = iio.imread(tmp_path / "sub" / "trials.png")
+    assert img.shape == (2 * 16 + 2, 8 * 16 + 7 * 2, 3)  # 2 rows of 8 frames at 2x, 2 px white gaps
+    assert img[0, 16 + 2, 0] == 1 and img[16 + 2, 0, 0] == 0 and img[16, 0, 0] == 255

@@ -78,3 +78,28 @@ def test_evaluate_closes_the_env_when_a_trial_raises():
     with pytest.raises(RuntimeError, match="policy failed"):
         evaluate(Broken(), FakeEnv, eval_seeds(3), progress=False)
     assert FakeEnv.built == FakeEnv.closed == 1
+
+
+def test_run_episode_keeps_a_frame_per_step_and_trial_rows_rerun_failure_then_success():
+    from nerfaug.policy.evaluate import run_episode, trial_rows
+
+    class FramesEnv(FakeEnv):  # frame value = the step it shows, to check which frames were kept
+        def reset(self, seed):
+            super().reset(seed)
+            return {"wrist": np.full((8, 8, 3), 0, np.uint8)}
+
+        def step(self, action):
+            _, ok, done = super().step(action)
+            return {"wrist": np.full((8, 8, 3), self.t, np.uint8)}, ok, done
+
+    frames = []
+    r = run_episode(CountingPolicy(), FramesEnv(), EVAL_SEED_BASE + 1, frames=frames, camera="wrist")
+    assert r["steps"] == 5 and [int(f[0, 0, 0]) for f in frames] == [0, 1, 2, 3, 4, 5]  # the reset's and each step's
+    result = evaluate(CountingPolicy(), FramesEnv, [EVAL_SEED_BASE + 2, EVAL_SEED_BASE + 3, EVAL_SEED_BASE + 5],
+                      progress=False)
+    rows = trial_rows(CountingPolicy(), FramesEnv, result, "wrist", n_frames=3)
+    assert [(r["seed"], r["success"], r["steps"]) for r, _ in rows] == [(EVAL_SEED_BASE + 3, False, 5),
+                                                                        (EVAL_SEED_BASE + 2, True, 3)]
+    assert [[int(f[0, 0, 0]) for f in fr] for _, fr in rows] == [[0, 2, 5], [0, 2, 3]]  # evenly spaced, ends kept
+    only_ok = evaluate(CountingPolicy(), FramesEnv, [EVAL_SEED_BASE], progress=False)
+    assert [r["success"] for r, _ in trial_rows(CountingPolicy(), FramesEnv, only_ok, "wrist")] == [True]

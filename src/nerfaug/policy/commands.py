@@ -8,7 +8,7 @@ from typing import Annotated
 
 import tyro
 
-from nerfaug.policy.evaluate import eval_seeds, evaluate
+from nerfaug.policy.evaluate import eval_seeds, evaluate, trial_rows
 from nerfaug.policy.train import TrainConfig, train
 
 
@@ -34,11 +34,16 @@ class EvalConfig:
     """torch.set_num_threads on CPU (0 = leave torch's default)."""
     output: Path | None = None
     """Write the result JSON here (default: POLICY/eval_<task>_<object>.json)."""
+    strip: Path | None = None
+    """Also save a PNG of the first failing and the first successful trial (rows, in that order; 8 frames each of
+    the policy's first camera), run again after the evaluation; their seeds are printed."""
 
     def __post_init__(self) -> None:
         for name, ok, expected in [("trials", self.trials >= 1, ">= 1"), ("seed_offset", self.seed_offset >= 0, ">= 0"),
                                    ("max_steps", self.max_steps >= 0, ">= 0 (0 = task horizon)"),
-                                   ("threads", self.threads >= 0, ">= 0")]:
+                                   ("threads", self.threads >= 0, ">= 0"),
+                                   ("strip", self.strip is None or Path(self.strip).suffix.lower() == ".png",
+                                    "a .png path")]:
             if not ok:
                 raise ValueError(f"EvalConfig.{name}: found {getattr(self, name)!r}, expected {expected}")
 
@@ -62,7 +67,18 @@ def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
           f"{result['success_rate']:.0%} (95% Wilson CI {lo:.0%}-{hi:.0%})")
     out = cfg.output or cfg.policy / f"eval_{cfg.task}_{cfg.object or 'original'}.json"
     write_json_atomic(out, result)  # a crash leaves the old result or the new one
+    if cfg.strip is not None:
+        save_trial_strip(cfg.strip, trial_rows(policy, make_env, result, policy.spec.cameras[0],
+                                               max_steps=cfg.max_steps or None))
     return result
+
+
+def save_trial_strip(png: Path, rows: list[tuple[dict, list]]) -> None:
+    from nerfaug.bench.report import frame_strip, save_png
+
+    save_png(png, frame_strip([frames for _, frames in rows], scale=2))  # atomic, as every picture
+    for r, _ in rows:
+        print(f"{png}: row {'success' if r['success'] else 'failure'}, seed {r['seed']}, {r['steps']} steps")
 
 
 def lab_env_factory(checkpoint_config: dict, task: str, obj: str | None):

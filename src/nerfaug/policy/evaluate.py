@@ -46,18 +46,42 @@ def eval_seeds(trials: int, offset: int = 0) -> list[int]:
 
 
 def run_episode(policy: Any, env: Env, seed: int, max_steps: int | None = None,
-                task: str | None = None) -> dict:
-    """One trial: reset, act until the env says done (or success, or max_steps); returns seed, success, steps."""
+                task: str | None = None, frames: list | None = None, camera: str | None = None) -> dict:
+    """One trial: reset, act until the env says done (or success, or max_steps); returns seed, success, steps.
+    `frames`, where given, receives obs[camera] at the reset and after every step."""
     policy.reset()
     obs = env.reset(seed)
-    success, steps = False, 0
-    while max_steps is None or steps < max_steps:
+    success, done, steps = False, False, 0
+    if frames is not None:
+        frames.append(obs[camera])
+    while not (success or done) and (max_steps is None or steps < max_steps):
         action = policy.select_action(obs) if task is None else policy.select_action(obs, task=task)
         obs, success, done = env.step(action)
         steps += 1
-        if success or done:
-            break
+        if frames is not None:
+            frames.append(obs[camera])
     return {"seed": int(seed), "success": bool(success), "steps": steps}
+
+
+def trial_rows(policy: Any, make_env: Callable[[], Env], result: dict, camera: str, n_frames: int = 8,
+               max_steps: int | None = None, task: str | None = None) -> list[tuple[dict, list]]:
+    """The first failing and the first successful trial of an `evaluate` result, run again with `camera`'s frames
+    kept -> [(the rerun's {seed, success, steps}, n_frames frames evenly spaced over it)], failure first (where
+    there is one). A trial is a function of its seed, so the rerun is the same trial; its own outcome is returned."""
+    picks = [next((e for e in result["episodes"] if e["success"] == ok), None) for ok in (False, True)]
+    if hasattr(policy, "eval"):
+        policy.eval()
+    env, rows = make_env(), []
+    try:
+        for e in (p for p in picks if p is not None):
+            frames: list = []
+            r = run_episode(policy, env, e["seed"], max_steps, task, frames, camera)
+            rows.append((r, [frames[i] for i in np.linspace(0, len(frames) - 1, n_frames).round().astype(int)]))
+    finally:
+        close = getattr(env, "close", None)
+        if callable(close):
+            close()
+    return rows
 
 
 def evaluate(policy: Any, make_env: Callable[[], Env], seeds: Iterable[int], max_steps: int | None = None,
