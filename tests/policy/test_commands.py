@@ -40,3 +40,9 @@ def test_eval_strip_needs_a_png_and_is_written_as_one(tmp_path):
     img = iio.imread(tmp_path / "sub" / "trials.png")
     assert img.shape == (2 * 16 + 2, 8 * 16 + 7 * 2, 3)  # 2 rows of 8 frames at 2x, 2 px white gaps
     assert img[0, 16 + 2, 0] == 1 and img[16 + 2, 0, 0] == 0 and img[16, 0, 0] == 255
+
+
+def test_eval_binary_action_dims_flag():
+    assert tyro.cli(EvalConfig, args=["pol"]).binary_action_dims is None  # the checkpoint's own
+    assert tyro.cli(EvalConfig, args=["pol", "--binary-action-dims", "6"]).binary_action_dims == (6,)
+    assert tyro.cli(TrainConfig, args=["d", "--binary-action-dims", "6"]).policy.binary_action_dims == (6,)

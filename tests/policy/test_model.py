@@ -143,3 +143,18 @@ def test_obs_skip_adds_the_steps_camera_tokens_to_the_head_input():
     torch.testing.assert_close(policy.predict(changed)[:, 0], pred[:, 0])  # still causal over history
     plain = _policy(("wrist", "front"), obs_skip=False).eval()
     assert not torch.allclose(plain.predict(obs), pred)  # the same weights without the skip differ
+
+
+def test_binary_action_dims_snap_only_those_dims_and_bad_indices_are_refused():
+    obs = {"wrist": np.full((32, 32, 3), 90, np.uint8)}
+    free, snapped = _policy(("wrist",)).eval(), _policy(("wrist",), binary_action_dims=(6,)).eval()  # same weights
+    for _ in range(3):
+        a, b = free.select_action(obs), snapped.select_action(obs)
+        assert b[6] == float(a[6] >= 0.5) and b[6] in (0.0, 1.0)
+        np.testing.assert_array_equal(a[:6], b[:6])
+    assert PolicyConfig.from_dict(PolicyConfig(binary_action_dims=(6,)).to_dict()).binary_action_dims == (6,)
+    with pytest.raises(ValueError, match="binary_action_dims.*below the data's action dimension 7"):
+        _policy(("wrist",), binary_action_dims=(7,))
+    for bad in [(-1,), (6, 6)]:
+        with pytest.raises(ValueError, match="PolicyConfig.binary_action_dims"):
+            PolicyConfig(binary_action_dims=bad)

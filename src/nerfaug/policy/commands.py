@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -34,6 +35,9 @@ class EvalConfig:
     """torch.set_num_threads on CPU (0 = leave torch's default)."""
     output: Path | None = None
     """Write the result JSON here (default: POLICY/eval_<task>_<object>.json)."""
+    binary_action_dims: tuple[int, ...] | None = None
+    """Action dimensions snapped to 0 or 1 at 0.5 in this evaluation, overriding the checkpoint's
+    (`PolicyConfig.binary_action_dims`), e.g. 6 for the lab's gripper command; unset = the checkpoint's."""
     strip: Path | None = None
     """Also save a PNG of the first failing and the first successful trial (rows, in that order; 8 frames each of
     the policy's first camera), run again after the evaluation; their seeds are printed."""
@@ -54,14 +58,19 @@ def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
 
     from nerfaug.data.atomic import write_json_atomic
     from nerfaug.policy.checkpoint import load_policy, read_config
+    from nerfaug.policy.model import check_binary_dims
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     policy = load_policy(cfg.policy, cfg.device)
+    if cfg.binary_action_dims is not None:
+        check_binary_dims(cfg.binary_action_dims, policy.spec.action_dim)
+        policy.config = dataclasses.replace(policy.config, binary_action_dims=cfg.binary_action_dims)
     make_env = lab_env_factory(read_config(cfg.policy), cfg.task, cfg.object or None)
     seeds = eval_seeds(cfg.trials, cfg.seed_offset)
     result = evaluate(policy, make_env, seeds, cfg.max_steps or None)
-    result.update({"policy": str(cfg.policy), "task": cfg.task, "object": cfg.object})
+    result.update({"policy": str(cfg.policy), "task": cfg.task, "object": cfg.object,
+                   "binary_action_dims": list(policy.config.binary_action_dims)})
     lo, hi = result["ci95"]
     print(f"{cfg.task} / {cfg.object or 'original object'}: success {result['successes']}/{result['trials']} = "
           f"{result['success_rate']:.0%} (95% Wilson CI {lo:.0%}-{hi:.0%})")

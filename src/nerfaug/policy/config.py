@@ -64,9 +64,15 @@ class PolicyConfig:
     """Temporal-ensembling weight exp(-decay * age_rank), oldest prediction first (ACT's m)."""
     exec_horizon: int = 1
     """Receding horizon: actions executed from each predicted chunk before predicting again (<= chunk)."""
+    binary_action_dims: tuple[int, ...] = ()
+    """Action dimensions snapped to 0 or 1 (at 0.5) at inference, e.g. 6 for the lab's gripper command, which the
+    demos give as 0 or 1 and the lab's fingers follow in proportion: a regressed 0.6 while holding leaves a thin
+    object's pads apart (cook_with_pot's NeRF-Aug butter policy of the forty-fourth stop: 3/20 as regressed, 8/20
+    snapped, the same checkpoint). Empty = every dimension as regressed."""
 
     def __post_init__(self) -> None:
         self.encoder_channels = tuple(int(c) for c in self.encoder_channels)
+        self.binary_action_dims = tuple(int(c) for c in self.binary_action_dims)
         _need(self.image_size >= 16, "image_size", self.image_size, ">= 16 pixels")
         _need(self.history >= 1, "history", self.history, ">= 1 observation step")
         _need(self.chunk >= 1, "chunk", self.chunk, ">= 1 action")
@@ -89,10 +95,13 @@ class PolicyConfig:
         _need(self.inference in ("ensemble", "receding"), "inference", self.inference, "'ensemble' or 'receding'")
         _need(self.ensemble_decay >= 0, "ensemble_decay", self.ensemble_decay, ">= 0")
         _need(1 <= self.exec_horizon <= self.chunk, "exec_horizon", self.exec_horizon, f"in [1, chunk={self.chunk}]")
+        _need(len(set(self.binary_action_dims)) == len(self.binary_action_dims) and min(self.binary_action_dims, default=0) >= 0,
+              "binary_action_dims", self.binary_action_dims, "distinct action indices >= 0, e.g. (6,)")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["encoder_channels"] = list(self.encoder_channels)
+        d["binary_action_dims"] = list(self.binary_action_dims)
         return d
 
     @staticmethod

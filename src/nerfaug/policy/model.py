@@ -65,10 +65,17 @@ def uses_film(config: PolicyConfig, spec: PolicySpec) -> bool:
     return config.task_conditioning == "film" or (config.task_conditioning == "auto" and len(spec.tasks) > 1)
 
 
+def check_binary_dims(dims: tuple[int, ...], action_dim: int) -> None:
+    if any(i >= action_dim for i in dims):
+        raise ValueError(f"binary_action_dims: found {tuple(dims)}, expected indices below the data's action "
+                         f"dimension {action_dim}")
+
+
 class BCPolicy(nn.Module):
     def __init__(self, config: PolicyConfig, spec: PolicySpec) -> None:
         super().__init__()
         self.config, self.spec = config, spec
+        check_binary_dims(config.binary_action_dims, spec.action_dim)
         d, n_cam, h = config.d_model, len(spec.cameras), config.history
         self.film = uses_film(config, spec)
         film_dim = d if self.film else 0
@@ -223,4 +230,7 @@ class BCPolicy(nn.Module):
             if was_training:
                 self.train()
             self._scheduler.push(self.spec.normalizer.unnormalize(z.double()).cpu().numpy())
-        return self._scheduler.pop().astype(np.float32)
+        a = self._scheduler.pop().astype(np.float32)
+        dims = list(self.config.binary_action_dims)
+        a[dims] = (a[dims] >= 0.5).astype(np.float32)  # after the ensemble: the executed command is 0 or 1
+        return a
