@@ -95,8 +95,9 @@ class PolicyConfig:
         _need(self.inference in ("ensemble", "receding"), "inference", self.inference, "'ensemble' or 'receding'")
         _need(self.ensemble_decay >= 0, "ensemble_decay", self.ensemble_decay, ">= 0")
         _need(1 <= self.exec_horizon <= self.chunk, "exec_horizon", self.exec_horizon, f"in [1, chunk={self.chunk}]")
-        _need(len(set(self.binary_action_dims)) == len(self.binary_action_dims) and min(self.binary_action_dims, default=0) >= 0,
-              "binary_action_dims", self.binary_action_dims, "distinct action indices >= 0, e.g. (6,)")
+        dims = self.binary_action_dims
+        _need(len(set(dims)) == len(dims) and min(dims, default=0) >= 0, "binary_action_dims", dims,
+              "distinct action indices >= 0, e.g. (6,)")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -78,9 +78,7 @@ def trial_rows(policy: Any, make_env: Callable[[], Env], result: dict, camera: s
             r = run_episode(policy, env, e["seed"], max_steps, task, frames, camera)
             rows.append((r, [frames[i] for i in np.linspace(0, len(frames) - 1, n_frames).round().astype(int)]))
     finally:
-        close = getattr(env, "close", None)
-        if callable(close):
-            close()
+        _close(env)
     return rows
 
 
@@ -106,13 +104,17 @@ def evaluate(policy: Any, make_env: Callable[[], Env], seeds: Iterable[int], max
                 if bar is not None:
                     bar.update(job, advance=1, ok=sum(e["success"] for e in episodes))
     finally:
-        close = getattr(env, "close", None)
-        if callable(close):
-            close()
+        _close(env)
     k, n = sum(e["success"] for e in episodes), len(episodes)
     lo, hi = wilson_interval(k, n)
     return {"success_rate": k / n, "successes": k, "trials": n, "ci95": [lo, hi], "seeds": seeds,
             "episodes": episodes, "seconds": round(time.monotonic() - t0, 1)}
+
+
+def _close(env: Any) -> None:
+    close = getattr(env, "close", None)
+    if callable(close):
+        close()
 
 
 class _NoBar:
