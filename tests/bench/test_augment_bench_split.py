@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from nerfaug.bench.augment_bench import _finger_error_m, _pool_fingers, _shares
+from nerfaug.bench.augment_bench import _finger_error_m, _pool_fingers, _shares, psnr_without
 
 
 def test_shares_pool_the_squared_error_over_episodes():
@@ -17,6 +17,18 @@ def test_shares_pool_the_squared_error_over_episodes():
     assert _shares([a, b]) == pytest.approx({"object": 0.4, "fill": 0.1, "gripper": 0.2, "rest": 0.3})
     zero = {"sse": dict.fromkeys(a["sse"], 0.0)}
     assert all(math.isnan(v) for v in _shares([zero]).values())  # identical frames: no share to give
+
+
+def test_psnr_without_a_region_matches_the_pooled_error_left():
+    err = np.r_[np.full(600, 0.05), np.full(400, 0.02)]  # region "object" is the first 600 values
+    mse = lambda e: float(np.mean(e ** 2))
+    psnr = -10 * np.log10(mse(err))
+    shares = {"object": 600 * 0.05 ** 2 / np.sum(err ** 2), "fill": 0.0, "gripper": 1 - 600 * 0.05 ** 2 / np.sum(err ** 2),
+              "rest": 0.0}
+    left = np.r_[np.zeros(600), err[600:]]
+    assert psnr_without(psnr, shares, ("object",)) == pytest.approx(-10 * np.log10(mse(left)))
+    assert psnr_without(psnr, shares, ()) == pytest.approx(psnr)
+    assert psnr_without(psnr, shares, ("object", "gripper")) == math.inf
 
 
 def test_finger_error_counts_the_frames_either_moved():

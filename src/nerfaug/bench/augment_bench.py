@@ -281,6 +281,13 @@ def _shares(splits: list[dict]) -> dict:
     return {r: sse[r] / total if total > 0 else float("nan") for r in ERROR_REGIONS}
 
 
+def psnr_without(psnr_db: float, shares: dict, regions) -> float:
+    """The PSNR were `regions`' share of the squared error gone: a bound on what fixing those parts alone buys.
+    Exact for PSNR of the pooled error; the bench's PSNR is a mean over frames, so read it as an estimate."""
+    left = 1.0 - sum(shares[r] for r in regions)
+    return float(psnr_db - 10 * np.log10(left)) if left > 0 else float("inf")
+
+
 def _finger_error_m(ep, aug, gt) -> np.ndarray:
     """|drawn opening - GT's| (metres) at the frames where either moved the fingers from the demo's; empty when the
     fingers were not redrawn (no extras/gripper_opening_drawn) or the GT kept the demo's."""
@@ -442,6 +449,7 @@ def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
                 sh, fe = s.get("error_share"), s.get("finger_opening_error_mm")
                 if sh is not None:  # runs saved before the forty-second stop have neither
                     where.append([t["task"], o, c, *(f"{100 * sh[r]:.0f}%" if np.isfinite(sh[r]) else "-" for r in ERROR_REGIONS),
+                                  *(_f(psnr_without(a["psnr"], sh, rs)) for rs in (("object",), ("object", "gripper"))),
                                   "-" if fe is None else f"{fe['median']:.1f} ({fe['max']:.1f}), {fe['frames']} fr"])
             total = (v["nerf_s"] or 0) + v["extrapolated_s"]
             t2.append([t["task"], o, f"{_f(v['nerf_s'], 1)} ({v.get('nerf_steps', '?')} steps)", _f(v["extrapolated_s"], 1),
@@ -457,7 +465,7 @@ def _tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
              "2D region", "2D IoU", "demo PSNR", "demo region", f"PSNR>={PSNR_TARGET_DB:g}, IoU>={IOU_TARGET:g}"], fid),
         "Where our error lies (diagnostic): share of the squared error by region, and the redrawn fingers' opening": (
             ["task", "novel", "cam", "novel object", "erase fill", "gripper", "elsewhere",
-             "opening vs GT, mm: median (max), frames"], where),
+             "PSNR were the object exact", "... and the gripper", "opening vs GT, mm: median (max), frames"], where),
         "Erase (diagnostic): object-free frames vs GT no_object; erase mask vs GT original mask": (
             ["task", "cam", "PSNR", "region PSNR", "mask IoU"], ers),
         "Time per stage, the layout of the paper's Table 3 (seconds, this machine)": (
@@ -488,7 +496,9 @@ valid windows); region PSNR pools the squared error of every pixel in (GT novel 
 mask (`iou_pooled` in the JSON sums pixels instead). "Where our error lies" splits the squared error of those
 frames into disjoint regions, each grown by {d} px and taking what the ones before left: the novel object (either
 mask), the erase fill (erase's mask of the original), the gripper (erase's occluder mask: where redrawn fingers
-moved) and elsewhere (`bench.metrics.error_split`); the opening compares the redrawn fingers' with the ground
+moved) and elsewhere (`bench.metrics.error_split`); "PSNR were ... exact" takes those shares out of the PSNR
+(`psnr_without`: exact for the pooled error, an estimate for the per-frame mean), the most that fixing them alone
+would buy; the opening compares the redrawn fingers' with the ground
 truth's pads closed on the novel object, at the frames where either differs from the demo's. The 2D baseline pastes the nearest capture view's cut-out
 (mask: {src}) into the box of the erase cache's original-object mask, over the original frame (no
 inpainting). "demo" = the unchanged original demo against the same ground truth. Fidelity runs without the
