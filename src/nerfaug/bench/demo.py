@@ -41,15 +41,17 @@ class DemoConfig:
     """A few-minute smoke run: 3 demos, small captures, short training, 2 trials (used by the test suite)."""
     episodes: int = 20
     """Expert demonstrations of the original object."""
-    trials: int = 10
-    """Evaluation trials per policy and object (seeds disjoint from recording)."""
+    trials: int = 20
+    """Evaluation trials per policy and object (seeds disjoint from recording; 10 a cell did not separate the two
+    policies at the forty-second and forty-third stops)."""
     nerf_seconds: float = 45.0
     """Training budget per object NeRF (0 = none: `nerf_steps` alone bounds it)."""
     nerf_steps: int = 2000
     """Steps per object NeRF at most."""
-    policy_steps: int = 2000
-    """Optimizer steps per policy."""
-    policy_budget_s: float = 240.0
+    policy_steps: int = 3000
+    """Optimizer steps per policy (`bench policy`'s lift_up_high figure: its NeRF-Aug policies on the blue ketchup
+    28/40 at 1,500 steps, 37/40 at 3,000)."""
+    policy_budget_s: float = 360.0
     """Wall-clock cap per policy's training."""
     image_size: int = 64
     """Policy input size (frames are recorded at 128x128 and downscaled)."""
@@ -132,7 +134,8 @@ def run_demo(cfg: DemoConfig) -> dict:
     _train_both(cfg, clock, [[p["demos"]], [p["demos"], aug]], [p["policy_default"], p["policy_nerfaug"]])
     cells = [(name, role, obj) for name in ("default", "nerfaug")
              for role, obj in (("original", task.original), ("novel", cfg.novel))]
-    jobs = [(p[f"policy_{name}"], cfg.task, obj, cfg.trials, out / f"eval_{name}_{obj}.json") for name, _, obj in cells]
+    jobs = [(p[f"policy_{name}"], cfg.task, obj, cfg.trials, out / f"eval_{name}_{obj}_n{cfg.trials}.json")
+            for name, _, obj in cells]  # the trial count in the name: another --trials re-runs
     with clock.stage(f"evaluate both policies on both objects ({cfg.eval_workers} processes)",
                      all(j[-1].is_file() for j in jobs)):
         evals = lab.evaluate_many(jobs, cfg.device, cfg.eval_workers, cfg.threads)
