@@ -48,10 +48,11 @@ class DemoConfig:
     """Training budget per object NeRF (0 = none: `nerf_steps` alone bounds it)."""
     nerf_steps: int = 2000
     """Steps per object NeRF at most."""
-    policy_steps: int = 3000
-    """Optimizer steps per policy (`bench policy`'s lift_up_high figure: its NeRF-Aug policies on the blue ketchup
-    28/40 at 1,500 steps, 37/40 at 3,000)."""
-    policy_budget_s: float = 360.0
+    policy_steps: int = 6000
+    """Optimizer steps per policy. Default policies on the demo's 20 carton demos, 20 trials each
+    (runs/exp/s48): training seeds 0, 1, 2 at 3,000 steps 14, 18 and 15 of 20; seeds 1, 2 at 6,000 steps 20 and 20
+    (30 demos at 3,000: 19 and 20)."""
+    policy_budget_s: float = 720.0
     """Wall-clock cap per policy's training."""
     image_size: int = 64
     """Policy input size (frames are recorded at 128x128 and downscaled)."""
