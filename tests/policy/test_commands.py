@@ -46,3 +46,6 @@ def test_eval_binary_action_dims_flag():
     assert tyro.cli(EvalConfig, args=["pol"]).binary_action_dims is None  # the checkpoint's own
     assert tyro.cli(EvalConfig, args=["pol", "--binary-action-dims", "6"]).binary_action_dims == (6,)
     assert tyro.cli(TrainConfig, args=["d", "--binary-action-dims", "6"]).policy.binary_action_dims == (6,)
+    assert tyro.cli(EvalConfig, args=["pol"]).binary_snap is None
+    assert tyro.cli(EvalConfig, args=["pol", "--binary-snap", "close"]).binary_snap == "close"
+    assert tyro.cli(TrainConfig, args=["d", "--binary-snap", "close"]).policy.binary_snap == "close"

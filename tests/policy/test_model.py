@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from nerfaug.policy import ActionNormalizer, BCPolicy, PolicyConfig, PolicySpec
+from nerfaug.policy.model import snap
 
 SMALL = dict(image_size=32, encoder_channels=(8, 16), keypoints=8, d_model=32, heads=4, layers=1, head_hidden=32,
              chunk=3, history=2)
@@ -158,3 +159,12 @@ def test_binary_action_dims_snap_only_those_dims_and_bad_indices_are_refused():
     for bad in [(-1,), (6, 6)]:
         with pytest.raises(ValueError, match="PolicyConfig.binary_action_dims"):
             PolicyConfig(binary_action_dims=bad)
+
+
+def test_snap_close_raises_a_closing_command_to_1_and_leaves_an_opening_one():
+    a = np.array([0.3, 0.7, 0.49, 0.5, 0.2], np.float32)
+    np.testing.assert_array_equal(snap(a.copy(), (1, 2, 3, 4), "both"), np.float32([0.3, 1.0, 0.0, 1.0, 0.0]))
+    np.testing.assert_array_equal(snap(a.copy(), (1, 2, 3, 4), "close"), np.float32([0.3, 1.0, 0.49, 1.0, 0.2]))
+    np.testing.assert_array_equal(snap(a.copy(), (), "close"), a)
+    with pytest.raises(ValueError, match="PolicyConfig.binary_snap.*'both' or 'close'"):
+        PolicyConfig(binary_snap="open")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -38,6 +38,9 @@ class EvalConfig:
     binary_action_dims: tuple[int, ...] | None = None
     """Action dimensions snapped to 0 or 1 at 0.5 in this evaluation, overriding the checkpoint's
     (`PolicyConfig.binary_action_dims`), e.g. 6 for the lab's gripper command; unset = the checkpoint's."""
+    binary_snap: Literal["both", "close"] | None = None
+    """How those dimensions are snapped in this evaluation (`PolicyConfig.binary_snap`: both = 0 or 1, close = only
+    up to 1 at >= 0.5); unset = the checkpoint's."""
     strip: Path | None = None
     """Also save a PNG of the first failing and the first successful trial (rows, in that order; 8 frames each of
     the policy's first camera), run again after the evaluation; their seeds are printed."""
@@ -66,11 +69,14 @@ def run_eval(cfg: Annotated[EvalConfig, tyro.conf.OmitArgPrefixes]) -> dict:
     if cfg.binary_action_dims is not None:
         check_binary_dims(cfg.binary_action_dims, policy.spec.action_dim)
         policy.config = dataclasses.replace(policy.config, binary_action_dims=cfg.binary_action_dims)
+    if cfg.binary_snap is not None:
+        policy.config = dataclasses.replace(policy.config, binary_snap=cfg.binary_snap)
     make_env = lab_env_factory(read_config(cfg.policy), cfg.task, cfg.object or None)
     seeds = eval_seeds(cfg.trials, cfg.seed_offset)
     result = evaluate(policy, make_env, seeds, cfg.max_steps or None)
     result.update({"policy": str(cfg.policy), "task": cfg.task, "object": cfg.object,
-                   "binary_action_dims": list(policy.config.binary_action_dims)})
+                   "binary_action_dims": list(policy.config.binary_action_dims),
+                   "binary_snap": policy.config.binary_snap})
     lo, hi = result["ci95"]
     print(f"{cfg.task} / {cfg.object or 'original object'}: success {result['successes']}/{result['trials']} = "
           f"{result['success_rate']:.0%} (95% Wilson CI {lo:.0%}-{hi:.0%})")

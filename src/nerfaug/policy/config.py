@@ -69,6 +69,11 @@ class PolicyConfig:
     demos give as 0 or 1 and the lab's fingers follow in proportion: a regressed 0.6 while holding leaves a thin
     object's pads apart (cook_with_pot's NeRF-Aug butter policy of the forty-fourth stop: 3/20 as regressed, 8/20
     snapped, the same checkpoint). Empty = every dimension as regressed."""
+    binary_snap: Literal["both", "close"] = "both"
+    """How `binary_action_dims` are snapped: both = 0 or 1 at 0.5; close = up to 1 at >= 0.5 only, an opening
+    command (< 0.5) as regressed. On the policy benchmark's cells (policy_s47, 70 of them, 20 trials each) "close"
+    lost at most 2 of 40 on any row, where "both" lost cook_with_pot's Default 4 of 40 on the soup can (a full snap
+    open beside the pot's wall); cook_with_pot's NeRF-Aug butter: regressed 25, close 32, both 40 of 40."""
 
     def __post_init__(self) -> None:
         self.encoder_channels = tuple(int(c) for c in self.encoder_channels)
@@ -98,6 +103,7 @@ class PolicyConfig:
         dims = self.binary_action_dims
         _need(len(set(dims)) == len(dims) and min(dims, default=0) >= 0, "binary_action_dims", dims,
               "distinct action indices >= 0, e.g. (6,)")
+        _need(self.binary_snap in ("both", "close"), "binary_snap", self.binary_snap, "'both' or 'close'")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -71,6 +71,14 @@ def check_binary_dims(dims: tuple[int, ...], action_dim: int) -> None:
                          f"dimension {action_dim}")
 
 
+def snap(a: np.ndarray, dims: tuple[int, ...], mode: str) -> np.ndarray:
+    """Snap action dims of `a` [A] after the ensemble: to 0 or 1 at 0.5 (both), or only up to 1 (close)."""
+    dims = list(dims)
+    on = a[dims] >= 0.5
+    a[dims] = np.where(on, 1.0, 0.0 if mode == "both" else a[dims]).astype(np.float32)
+    return a
+
+
 class BCPolicy(nn.Module):
     def __init__(self, config: PolicyConfig, spec: PolicySpec) -> None:
         super().__init__()
@@ -231,6 +239,4 @@ class BCPolicy(nn.Module):
                 self.train()
             self._scheduler.push(self.spec.normalizer.unnormalize(z.double()).cpu().numpy())
         a = self._scheduler.pop().astype(np.float32)
-        dims = list(self.config.binary_action_dims)
-        a[dims] = (a[dims] >= 0.5).astype(np.float32)  # after the ensemble: the executed command is 0 or 1
-        return a
+        return snap(a, self.config.binary_action_dims, self.config.binary_snap)
