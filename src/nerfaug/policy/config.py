@@ -72,8 +72,8 @@ class PolicyConfig:
     binary_snap: Literal["both", "close"] = "both"
     """How `binary_action_dims` are snapped: both = 0 or 1 at 0.5; close = up to 1 at >= 0.5 only, an opening
     command (< 0.5) as regressed. On the policy benchmark's cells (policy_s47, 70 of them, 20 trials each) "close"
-    lost at most 2 of 40 on any row, where "both" lost cook_with_pot's Default 4 of 40 on the soup can (a full snap
-    open beside the pot's wall); cook_with_pot's NeRF-Aug butter: regressed 25, close 32, both 40 of 40."""
+    lost at most 2 of 40 on any row, where "both" lost cook_with_pot's Default 4 of 40 on the soup can;
+    cook_with_pot's NeRF-Aug butter: regressed 25, close 32, both 40 of 40 (docs/benchmarks/policy_close_snap.md)."""
 
     def __post_init__(self) -> None:
         self.encoder_channels = tuple(int(c) for c in self.encoder_channels)
