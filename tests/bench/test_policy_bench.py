@@ -386,3 +386,25 @@ def test_a_stage_can_correct_whether_it_was_cached(tmp_path):
     assert lab.StageClock(tmp_path / "timings.json").rows["t: erase"] == {"seconds": clock.rows["t: erase"]["seconds"],
                                                                            "cached": True}
     assert clock.rows["t: erase"]["seconds"] >= 7.0
+
+
+def test_gripper_snap_names_the_evaluations_and_reaches_policy_eval(tmp_path, monkeypatch):
+    from nerfaug.policy import commands
+    from nerfaug.sim.tasks import get_task
+
+    p = {"task": get_task("lift_up_high"), "dir": tmp_path, "novel": ["yellow_book"],
+         "policies": {"default": [(0, tmp_path / "pol"), (1, tmp_path / "pol1")]}}
+    names = [j[3].name for j in pb._eval_jobs(pb.PolicyBenchConfig(tasks=("lift_up_high",), gripper_snap="close"), p)]
+    assert names == ["default__orange_juice__n20_snap-close.json", "default_seed1__orange_juice__n20_snap-close.json",
+                     "default__yellow_book__n20_snap-close.json", "default_seed1__yellow_book__n20_snap-close.json"]
+    off = [j[3].name for j in pb._eval_jobs(pb.PolicyBenchConfig(tasks=("lift_up_high",)), p)]
+    assert off[0] == "default__orange_juice__n20.json"  # the regressed evaluations keep their names
+    seen = []
+    monkeypatch.setattr(commands, "run_eval", lambda cfg: seen.append(cfg) or {})
+    for snap in ("close", "off"):
+        lab.evaluate_policy(tmp_path / "pol", "lift_up_high", "orange_juice", 1, tmp_path / f"{snap}.json",
+                            gripper_snap=snap)
+    assert (seen[0].binary_action_dims, seen[0].binary_snap) == ((6,), "close")
+    assert (seen[1].binary_action_dims, seen[1].binary_snap) == (None, None)
+    with pytest.raises(ValueError, match="--gripper-snap is 'open', need off, both or close"):
+        pb.PolicyBenchConfig(tasks=("lift_up_high",), gripper_snap="open")

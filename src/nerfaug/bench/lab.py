@@ -235,28 +235,32 @@ def policy_done(out: Path) -> bool:
 
 
 def evaluate_policy(policy: Path, task: str, obj: str, trials: int, out_json: Path, device: str = "cpu",
-                    seed_offset: int = 0, threads: int = 0) -> dict:
-    """Success over `trials` evaluation seeds (disjoint from recording seeds), cached as JSON."""
+                    seed_offset: int = 0, threads: int = 0, gripper_snap: str = "off") -> dict:
+    """Success over `trials` evaluation seeds (disjoint from recording seeds), cached as JSON. gripper_snap: off
+    (the command as regressed), both or close (`PolicyConfig.binary_snap` on the lab's gripper command)."""
     if out_json.is_file():
         return json.loads(out_json.read_text())
     from nerfaug.policy.commands import EvalConfig, run_eval
+    from nerfaug.sim.env import GRIPPER_ACTION
 
+    snap = {} if gripper_snap == "off" else {"binary_action_dims": (GRIPPER_ACTION,), "binary_snap": gripper_snap}
     out_json.parent.mkdir(parents=True, exist_ok=True)
     return run_eval(EvalConfig(policy=policy, task=task, object=obj, trials=trials, device=device,
-                               seed_offset=seed_offset, threads=threads, output=out_json))
+                               seed_offset=seed_offset, threads=threads, output=out_json, **snap))
 
 
-def _eval_job(policy: Path, task: str, obj: str, trials: int, out_json: Path, device: str, threads: int) -> dict:
-    return evaluate_policy(policy, task, obj, trials, out_json, device, threads=threads)
+def _eval_job(policy: Path, task: str, obj: str, trials: int, out_json: Path, device: str, threads: int,
+              gripper_snap: str) -> dict:
+    return evaluate_policy(policy, task, obj, trials, out_json, device, threads=threads, gripper_snap=gripper_snap)
 
 
 def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "cpu", workers: int = 2,
-                  threads: int = 0) -> list[dict | Exception]:
+                  threads: int = 0, gripper_snap: str = "off") -> list[dict | Exception]:
     """evaluate_policy for each (policy, task, object, trials, out_json), `workers` at a time in spawned processes
     (a trial is single-threaded MuJoCo rendering plus a small policy: two processes use two cores). Returns each
     job's result, or the exception it raised, in order; finished JSON files are not rerun."""
     workers, total = n_workers(workers, len(jobs)), threads or os.cpu_count() or 1
-    return run_many(_eval_job, [(*j, device, max(1, total // workers)) for j in jobs], workers)
+    return run_many(_eval_job, [(*j, device, max(1, total // workers), gripper_snap) for j in jobs], workers)
 
 
 def train_many(jobs: list[tuple], device: str = "cpu", workers: int = 2, threads: int = 0) -> list[Path | Exception]:

@@ -32,7 +32,7 @@ import platform
 import shutil
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import tyro
@@ -127,6 +127,11 @@ class PolicyBenchConfig:
     --refine-one-view`); off: the pose chain's pose there. NeRF-Aug 18, 20, 11, 16, 17 of 20 off against 16, 20, 20,
     19, 20 on (docs/benchmarks/policy_one_view_bench.md), within the 9-20 of 20 that trainings of one policy on the
     same place_in_chest data span (policy_s36_bench.md)."""
+    gripper_snap: Literal["off", "both", "close"] = "off"
+    """Evaluate with the lab's gripper command snapped (`policy eval --binary-action-dims 6 --binary-snap MODE`):
+    off = as regressed; both = 0 or 1 at 0.5; close = only a closing command up to 1. The evaluation files carry
+    it (`__n20_snap-close.json`), so the policies are reused and only the evaluations run. On policy_s47's 70 cells
+    close gave 1,101 of 1,400 trials against 1,086 regressed (docs/benchmarks/policy_close_snap.md)."""
     augment_bench_json: Path | None = None
     """Optional OUT/augment_bench.json of `nerfaug bench augment`: its fidelity and time tables join the report."""
     strip_frames: int = 6
@@ -176,7 +181,8 @@ class PolicyBenchConfig:
                   ("color_jitter", 0 < self.color_jitter <= 1, "in (0, 1]"), ("threads", self.threads >= 0, ">= 0"),
                   ("train_workers", self.train_workers >= 0, ">= 0 (0 = one per core)"),
                   ("eval_workers", self.eval_workers >= 0, ">= 0 (0 = one per core)"),
-                  ("strip_frames", self.strip_frames >= 1, ">= 1")]
+                  ("strip_frames", self.strip_frames >= 1, ">= 1"),
+                  ("gripper_snap", self.gripper_snap in ("off", "both", "close"), "off, both or close")]
         for name, ok, want in checks:
             if not ok:
                 raise ValueError(f"bench policy: --{name.replace('_', '-')} is {getattr(self, name)!r}, need {want}")
@@ -384,8 +390,13 @@ def _eval_jobs(cfg, p: dict) -> list[tuple]:
         own = [task.original] * cfg.per_novel_original + [key.split("/", 1)[-1]]
         for obj in ([task.original, *p["novel"]] if "/" not in key else own):
             for seed, path in seeded:
-                jobs.append((key, obj, path, d / "evals" / f"{_seeded(key, seed)}__{obj}__n{cfg.trials}.json", seed))
+                name = f"{_seeded(key, seed)}__{obj}__n{cfg.trials}{_snap_suffix(cfg.gripper_snap)}.json"
+                jobs.append((key, obj, path, d / "evals" / name, seed))
     return jobs
+
+
+def _snap_suffix(gripper_snap: str) -> str:
+    return "" if gripper_snap == "off" else f"_snap-{gripper_snap}"
 
 
 def _evaluate_all(cfg, clock, prepared: list[dict]) -> None:
@@ -398,7 +409,8 @@ def _evaluate_all(cfg, clock, prepared: list[dict]) -> None:
     group = _group(prepared, "evaluations")
     with clock.stage(group, not todo):
         runs = [(path, p["task"].name, obj, cfg.trials, js) for p, (_, obj, path, js, _) in todo]
-        for (p, (key, obj, *_)), r in zip(todo, lab.evaluate_many(runs, cfg.device, cfg.eval_workers, cfg.threads)):
+        for (p, (key, obj, *_)), r in zip(todo, lab.evaluate_many(runs, cfg.device, cfg.eval_workers, cfg.threads,
+                                                                     cfg.gripper_snap)):
             if isinstance(r, Exception):
                 p["errors"][f"eval {key} on {obj}"] = f"{type(r).__name__}: {r}"
     ran, by_task, done = {js for _, (*_, js, _) in todo}, {p["task"].name: p for p in prepared}, {}

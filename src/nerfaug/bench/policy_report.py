@@ -155,8 +155,11 @@ def _notes(res: dict) -> str:
              "in brackets, and the train columns below sum them." if k > 1 else
              "Every row is one policy (training seed 0): the interval covers the trials, not the spread over "
              "training seeds (--policy-seeds).")
+    snap = {"both": " The lab's gripper command was snapped to 0 or 1 at 0.5 in every evaluation (--gripper-snap both).",
+            "close": " The lab's gripper command was raised to 1 where >= 0.5 in every evaluation, an opening one left "
+                     "as regressed (--gripper-snap close)."}.get(c.get("gripper_snap", "off"), "")
     return NOTES.format(mix=mix, n=c["episodes"], steps=steps, budget=budget, cams=cams, px=c["image_size"],
-                        fingers=fingers, seeds=seeds).replace("\n", " ")
+                        fingers=fingers, seeds=seeds).replace("\n", " ") + snap
 
 
 def _with_overrides(value: str, per_task) -> str:

@@ -29,6 +29,7 @@ MAX_DPOS_M = 0.05
 MAX_DROT_RAD = 0.3
 WORKSPACE = (np.array([-0.35, -0.6, SUPPORT_Z + 0.005]), np.array([0.6, 0.6, SUPPORT_Z + 0.6]))
 ACTION_SPACE = "delta_ee_world: dpos_xyz_m(3) + drot_rotvec_rad(3) + gripper_close_01(1)"
+GRIPPER_ACTION = 6  # index of gripper_close_01 in an action
 
 
 def check_seed(seed: int, split: str) -> int:
