@@ -37,6 +37,10 @@ class PlaneBackground(nn.Module):
         uv = 2 * (p - self.lo) / (self.hi - self.lo) - 1  # grid_sample: x indexes width (plane x), y height
         hit = down & (t > 0) & (uv.abs() <= 1).all(dim=-1)
         # Far: where the ray leaves a sphere of radius far_radius around the object's origin (cameras inside).
+        # No gradient to the rays (the poses being refined): acos / atan2 have infinite slopes at the sphere's
+        # poles, and a ray straight down the object's axis, which hits the plane and so sends the far lookup a
+        # zero gradient, turned 0 * inf into NaN corrections (a blue plate's 45 s NeRF, forty-eighth stop).
+        o, d = o.detach(), d.detach()
         b = (o * d).sum(-1)
         c = (o * o).sum(-1) - self.far_radius ** 2
         s = -b + torch.sqrt((b * b - c).clamp_min(0.0))
