@@ -30,3 +30,49 @@ def test_spawn_pool_sets_the_childrens_threads_and_restores_the_parents(monkeypa
     with spawn_pool(1) as pool:
         assert pool.submit(_child_env).result() == ("2", "PASSIVE")
     assert os.environ["LP_NUM_THREADS"] == "2"
+
+
+_PARENT = """
+import os, sys, time
+from nerfaug.workers import spawn_pool
+with spawn_pool(1) as pool:
+    pool.submit(time.sleep, 0).result()  # the worker is up
+    pid = pool.submit(os.getpid).result()
+    open(sys.argv[1], "w").write(str(pid))
+    pool.submit(time.sleep, 120)
+    time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_a_pool_worker_leaves_when_its_parent_is_killed(tmp_path):
+    # `kill -9 PARENT` leaves its spawned workers running unless they watch for it (they did: two orphaned
+    # trainings went on beside a benchmark's evaluations)
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "pid"
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT, str(out)])
+    try:
+        t0 = time.monotonic()
+        while not (out.is_file() and out.read_text()) and time.monotonic() - t0 < 60:
+            time.sleep(0.1)
+        worker = int(out.read_text())
+        assert _alive(worker)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+        t0 = time.monotonic()
+        while _alive(worker) and time.monotonic() - t0 < 10:
+            time.sleep(0.1)
+        assert not _alive(worker), "the worker outlived its parent by 10 s"
+    finally:
+        parent.kill()

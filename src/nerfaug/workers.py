@@ -12,6 +12,8 @@ processes rendering the lab's 128x128 wrist camera at once took 27-34 ms a frame
 from __future__ import annotations
 
 import os
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from multiprocessing import get_context
@@ -33,7 +35,8 @@ def spawn_pool(workers: int, initializer=None, initargs: tuple = (), passive: bo
     old = {k: os.environ.get(k) for k in child_env}
     os.environ.update(child_env)  # read by each child's OpenMP and Mesa when they start
     try:
-        with ProcessPoolExecutor(workers, get_context("spawn"), initializer, initargs) as pool:
+        with ProcessPoolExecutor(workers, get_context("spawn"), _exit_with_parent,
+                                 (os.getpid(), initializer, initargs)) as pool:
             yield pool
     finally:
         for k, v in old.items():
@@ -41,3 +44,17 @@ def spawn_pool(workers: int, initializer=None, initargs: tuple = (), passive: bo
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _exit_with_parent(parent_pid: int, initializer, initargs: tuple) -> None:
+    """A pool worker's initializer: leave when the parent is gone. A worker outlives a parent killed by a signal it
+    cannot handle (`kill PID`, an OOM kill; Ctrl-C reaches the whole process group) and would go on training or
+    evaluating on the cores, unseen (two such trainings halved a benchmark's evaluation speed)."""
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+    if initializer is not None:
+        initializer(*initargs)
