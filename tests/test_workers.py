@@ -45,11 +45,15 @@ with spawn_pool(1) as pool:
 
 
 def _alive(pid: int) -> bool:
+    """Running (a zombie that no init reaps, as under a container's bare PID 1, has exited)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    return True
+    try:  # Linux: the state letter follows the parenthesised command name
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return True
 
 
 def test_a_pool_worker_leaves_when_its_parent_is_killed(tmp_path):
