@@ -47,8 +47,8 @@ def spawn_pool(workers: int, initializer=None, initargs: tuple = (), passive: bo
 
 
 def _exit_with_parent(parent_pid: int, initializer, initargs: tuple) -> None:
-    """A pool worker's initializer: leave when the parent is gone. A worker outlives a parent killed by a signal it
-    cannot handle (`kill PID`, an OOM kill; Ctrl-C reaches the whole process group) and would go on training or
+    """A pool worker's initializer: leave when the parent is gone. A worker outlives a parent killed by a signal that
+    reaches the parent alone (`kill PID`, an OOM kill; Ctrl-C reaches the whole process group) and would go on training or
     evaluating on the cores, unseen (two such trainings halved a benchmark's evaluation speed)."""
     def watch() -> None:
         while os.getppid() == parent_pid:
