@@ -74,3 +74,17 @@ def test_a_proprio_policy_trains_saves_and_acts_from_the_gripper_state(tmp_path,
     assert a.shape == (7,) and np.isfinite(a).all()
     with pytest.raises(ValueError, match="obs lacks"):
         policy.select_action({"wrist": frame})
+
+
+def test_final_loss_is_the_mean_of_the_last_steps(tmp_path, make_episodes, make_dataset, monkeypatch):
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("nerfaug.policy.train"), "LOSS_WINDOW", 3)
+    data, lines = make_dataset(tmp_path / "d", make_episodes(2, 6, 32)), []
+    train(TrainConfig(datasets=(data,), output=tmp_path / "pol", policy=PolicyConfig(**SMALL), steps=5,
+                      batch_size=4, log_every=1), log=lines.append)
+    losses = [float(s.split("loss ")[1].split()[0]) for s in lines if s.startswith("step ")]  # printed to 4 places
+    assert len(losses) == 5 and len(set(losses[2:])) > 1
+    final = read_config(tmp_path / "pol")["provenance"]["final_loss"]
+    assert final == pytest.approx(sum(losses[2:]) / 3, abs=1e-4)
+    assert "mean loss of the last 3 steps" in lines[-1]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Callable, Literal
@@ -20,6 +21,10 @@ from nerfaug.policy.config import PolicyConfig
 from nerfaug.policy.model import BCPolicy, PolicySpec
 from nerfaug.policy.normalize import ActionNormalizer
 from nerfaug.policy.preprocess import PROPRIO_COLUMNS
+
+
+LOSS_WINDOW = 100
+"""Steps whose mean batch loss is the checkpoint's `final_loss` (fewer where a run made fewer)."""
 
 
 @dataclass
@@ -210,10 +215,12 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print,
     if cfg.resume:
         log(f"resumed {cfg.output} at step {start} after {spent:.0f} s of training (architecture and statistics "
             f"from the checkpoint)")
-    t0, last = time.monotonic(), {"loss": float("nan")}
+    # One batch's loss is noisy: cook_with_pot's butter demos turn the gripper in rare steps 19 std out on one
+    # action dimension, and a batch holding one reads ~1.0 where the rest read ~0.005. Report a mean.
+    t0, recent = time.monotonic(), deque(maxlen=LOSS_WINDOW)
 
     def on_step(step: int, metrics: dict) -> None:
-        last.update(metrics)
+        recent.append(metrics["loss"])
         if threads_now is not None and step % 50 == 0 and threads_now() != torch.get_num_threads():
             torch.set_num_threads(threads_now())
         if cfg.log_every and step % cfg.log_every == 0:
@@ -226,11 +233,11 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print,
     _, _, step = fit(model, cache, cfg, start, optimizer, rng, on_step, spent)
     provenance["train_seconds"] = provenance["seconds_trained"] = round(spent + time.monotonic() - t0, 1)
     # No step this run (the steps or the budget were reached before): the loss is the earlier run's.
-    provenance["final_loss"] = last["loss"] if math.isfinite(last["loss"]) else old_prov.get("final_loss")
+    provenance["final_loss"] = sum(recent) / len(recent) if recent else old_prov.get("final_loss")
     ckpt.save_checkpoint(cfg.output, model, step, provenance, optimizer, rng)
     loss = provenance["final_loss"]
     log(f"saved {cfg.output} at step {step} after {provenance['train_seconds']} s"
-        + (f" (loss {loss:.4f})" if loss is not None else ""))
+        + (f" (mean loss of the last {LOSS_WINDOW} steps {loss:.4f})" if loss is not None else ""))
     return cfg.output
 
 
