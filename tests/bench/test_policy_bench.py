@@ -374,6 +374,16 @@ def test_pooled_tasks_show_their_own_seconds_and_the_pool_how_busy_it_kept_the_c
     assert title.startswith("All stages: 162 s")  # 10 + 4 + 6 + the pools' 100 + 30 + 12: each job counted once
 
 
+def test_the_time_tables_show_how_many_steps_each_nerf_made():
+    tm = {"NeRF x": {"seconds": 45.1, "cached": False}, "NeRF y": {"seconds": 46.0, "cached": True}}
+    tasks = [{"task": "a", "original": "x", "novel": ["y"], "episodes": 2, "nerf_steps": {"x": 440, "y": 512}},
+             {"task": "b", "original": "x", "novel": [], "episodes": 2}]  # a result saved before steps were kept
+    tables = pr.time_tables({"timings": tm, "tasks": tasks, "wall_s_this_run": 1.0, "config": {}})
+    (t3,) = [rows for k, (_, rows) in tables.items() if "Table 3" in k]
+    (t2,) = [rows for k, (_, rows) in tables.items() if "Table 2" in k]
+    assert [r[3] for r in t3] == ["45.1 (440 steps)", "45.1"] and t2[0][3] == "46.0* (512 steps)"
+
+
 def test_a_stage_can_correct_whether_it_was_cached(tmp_path):
     clock = lab.StageClock(tmp_path / "timings.json")
     with clock.stage("t: erase", False):  # first run: computed

@@ -335,10 +335,6 @@ def _pictures(cfg, task: str, obj: str, strips: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- the run
-def _steps(model_dir: Path):
-    return json.loads((Path(model_dir) / "config.json").read_text()).get("provenance", {}).get("train", {}).get("steps")
-
-
 def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
     from nerfaug.augment.baseline2d import capture_crops
     from nerfaug.data.capture import read_capture
@@ -372,7 +368,7 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
         rows[o] = {"scores": scores, "augment": aug, "render_fps_median3": rate, "augment_stage_fps": stage_rate,
                    "frames_for_throughput_demos": frames_30,
                    "extrapolated_s": extrapolate_s(aug, frames_30, len(cfg.cameras)),
-                   "nerf_s": clock.rows.get(f"NeRF {o}", {}).get("seconds"), "nerf_steps": _steps(mdl)}
+                   "nerf_s": clock.rows.get(f"NeRF {o}", {}).get("seconds"), "nerf_steps": lab.nerf_steps(mdl)}
     return {"task": task_name, "original": task.original, "static": static, "episodes": len(lengths),
             "mean_episode_frames": float(np.mean(lengths)), "erase_timings_s": erase_t,
             "erase_s": clock.rows[f"{task_name}: erase"]["seconds"],

@@ -151,6 +151,12 @@ def object_model(out: Path, clock: StageClock, obj: str, views: int, seconds: fl
     return cap, mdl
 
 
+def nerf_steps(model_dir: Path) -> int | None:
+    """The optimiser steps an object NeRF made (a time budget makes as many as the machine's load allows)."""
+    cfg = Path(model_dir) / "config.json"
+    return json.loads(cfg.read_text()).get("provenance", {}).get("train", {}).get("steps") if cfg.is_file() else None
+
+
 def drop_if_stale(dataset: Path, erase_cache: Path, model: Path) -> bool:
     """Delete a benchmark's derived dataset (augmented or pasted) whose provenance names another erase cache or
     object model than these (a rerun would resume it as done, or refuse its meta). -> True when deleted."""

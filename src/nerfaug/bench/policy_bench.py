@@ -450,6 +450,7 @@ def _task_result(cfg, p: dict) -> dict:
     pictures = {o: _try(errors, f"strip {o}", lambda: _strip(cfg, d, o, p["data"][o])) for o in novel}
     return {"task": task.name, "original": task.original, "novel": novel, "static": task.swap_role == "static",
             "episodes": _n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task.name)),
+            "nerf_steps": {o: lab.nerf_steps(cfg.out / "objects" / "models" / o) for o in [task.original, *novel]},
             "policy_steps": cfg.steps_for(task.name)[0],
             "policies": {k: [str(path) for _, path in v] for k, v in p["policies"].items()},
             "evals": p["evals"], "errors": errors, "pictures": {o: pic for o, pic in pictures.items() if pic}}

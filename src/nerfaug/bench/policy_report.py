@@ -66,6 +66,12 @@ def _s(timings: dict, key: str) -> str:
     return "-" if r is None else f"{r['seconds']:.1f}{'*' if r.get('cached') else ''}"
 
 
+def _steps(task: dict, obj: str) -> str:
+    """' (N steps)' of an object NeRF, where the result records it (runs before the fiftieth stop do not)."""
+    n = task.get("nerf_steps", {}).get(obj)
+    return "" if n is None else f" ({n} steps)"
+
+
 def _sum(timings: dict, name: str) -> str:
     """Seconds of the stage `name` and of its `name seedK` policies (--policy-seeds), summed."""
     return _fmt([r for k, r in timings.items() if k == name or k.startswith(name + " seed")])
@@ -92,11 +98,12 @@ def time_tables(res: dict) -> dict[str, tuple[list[str], list[list]]]:
         if f"{n}: evaluations" in tm:  # cells evaluated before pools: timed only as their task's own pool
             evals.append(f"{_s(tm, f'{n}: evaluations')} (its pool's wall)")
         data = [r for k, r in tm.items() if k.startswith(f"{n}: ") and "within" not in r and not k.endswith(POOLS)]
-        t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), _s(tm, f"NeRF {o0}"), _s(tm, f"{n}: erase"),
+        nerf = {o: _s(tm, f"NeRF {o}") + _steps(t, o) for o in [o0, *t["novel"]]}
+        t3.append([n, t["episodes"], _s(tm, f"{n}: record demos"), nerf[o0], _s(tm, f"{n}: erase"),
                    _sum(tm, f"{n}: train default"), _sum(tm, f"{n}: train colour"),
                    _fmt(_own(tm, f"{n}: train ")), " + ".join(evals) or "-", _fmt(data)])
         for o in t["novel"]:
-            t2.append([n, o, _s(tm, f"capture {o}"), _s(tm, f"NeRF {o}"), _s(tm, f"{n}: augment {o}"),
+            t2.append([n, o, _s(tm, f"capture {o}"), nerf[o], _s(tm, f"{n}: augment {o}"),
                        _s(tm, f"{n}: paste2d {o}"), _s(tm, f"{n}: record oracle {o}"),
                        *(_sum(tm, f"{n}: train {m}/{o}") for m in PER_NOVEL)])
     total = sum(r["seconds"] for r in tm.values() if "within" not in r)
