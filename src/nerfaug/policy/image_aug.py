@@ -23,8 +23,8 @@ def shift_hue(img: torch.Tensor, turns: torch.Tensor) -> torch.Tensor:
     """img: [..., 3, H, W] RGB in [0, 1]; turns: [...] -> HSV's hue turned by `turns`, saturation and value kept.
 
     HSV's hue rotation without building HSV: with v = max, delta = max - min and the rotated hue h in turns,
-    channel n (R: 5, G: 3, B: 1) is v - delta * clamp(min(k, 4 - k), 0, 1), k = (n + 6h) mod 6. ~0.35x the time of
-    rgb -> hsv -> rgb (the colour jitter of a training step, 32 x 2 64-px images on one core: 39 -> ~15 ms)."""
+    channel n (R: 5, G: 3, B: 1) is v - delta * clamp(min(k, 4 - k), 0, 1), k = (n + 6h) mod 6. ~0.4x the time of
+    rgb -> hsv -> rgb (a training step's 32 x 2 64-px images on one core: hue 33-37 -> 14 ms, the jitter 39 -> 16)."""
     r, g, b = img.unbind(-3)
     lo, v = torch.aminmax(img, dim=-3)
     delta = v - lo
