@@ -51,17 +51,6 @@ def test_precision_resolves_and_is_recorded(tmp_path, make_episodes, make_datase
     assert prov["precision"] == "bf16" and np.isfinite(prov["final_loss"])
 
 
-def test_the_threads_follow_what_threads_now_says_every_50_steps(tmp_path, make_episodes, make_dataset):
-    data, asked, before = make_dataset(tmp_path / "d", make_episodes(2, 6, 32)), [], torch.get_num_threads()
-    try:
-        train(TrainConfig(datasets=(data,), output=tmp_path / "pol", policy=PolicyConfig(**SMALL), steps=120,
-                          batch_size=2, log_every=0, threads=2), log=lambda s: None,
-              threads_now=lambda: asked.append(1) or 1)  # e.g. another training started beside this one
-        assert len(asked) >= 2 and torch.get_num_threads() == 1  # asked at steps 50 and 100
-    finally:
-        torch.set_num_threads(before)
-
-
 def test_a_proprio_policy_trains_saves_and_acts_from_the_gripper_state(tmp_path, make_episodes, make_dataset):
     data = make_dataset(tmp_path / "d", make_episodes(2, 6, 32))
     train(TrainConfig(datasets=(data,), output=tmp_path / "pol", policy=PolicyConfig(**SMALL, proprio="height"),
@@ -88,3 +77,20 @@ def test_final_loss_is_the_mean_of_the_last_steps(tmp_path, make_episodes, make_
     final = read_config(tmp_path / "pol")["provenance"]["final_loss"]
     assert final == pytest.approx(sum(losses[2:]) / 3, abs=1e-4)
     assert "mean loss of the last 3 steps" in lines[-1]
+
+
+def test_a_pool_trains_each_policy_on_fixed_threads_so_its_place_does_not_change_its_weights(
+        tmp_path, make_episodes, make_dataset):
+    from nerfaug.bench.lab import train_many, train_policy
+
+    data = make_dataset(tmp_path / "d", make_episodes(2, 6, 32))
+    # the 120-step job runs alone after the 60-step one ends: it must stay on its one thread
+    jobs = [([data], tmp_path / f"pool{steps}", steps, 0.0, 32, 0.0, 0) for steps in (60, 120)]
+    assert all(isinstance(p, Path) for p in train_many(jobs, "cpu", workers=2, threads=2))
+    before = torch.get_num_threads()
+    try:
+        train_policy([data], tmp_path / "alone", 120, 0.0, 32, "cpu", 0.0, threads=1, seed=0)
+    finally:
+        torch.set_num_threads(before)
+    pooled, alone = (load_policy(tmp_path / n).state_dict() for n in ("pool120", "alone"))
+    assert pooled.keys() == alone.keys() and all(torch.equal(pooled[k], alone[k]) for k in alone)

@@ -214,16 +214,14 @@ def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasp
 
 
 def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, image_size: int, device: str = "cpu",
-                 color_jitter: float = 0.0, threads: int = 0, seed: int = 0, threads_now=None) -> Path:
-    """`threads_now`: called every 50 steps for the threads to use from then on (see train_many)."""
+                 color_jitter: float = 0.0, threads: int = 0, seed: int = 0) -> Path:
     from nerfaug.policy.config import PolicyConfig
     from nerfaug.policy.train import TrainConfig, train
 
     if not policy_done(out):  # a checkpoint saved mid-training (save_every) is resumed, not taken as done
         train(TrainConfig(datasets=tuple(datasets), output=out, steps=steps, time_budget_s=budget_s, device=device,
                           threads=threads, seed=seed, log_every=0, resume=(out / "config.json").is_file(),
-                          policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)),
-              threads_now=threads_now)
+                          policy=PolicyConfig(image_size=image_size, color_jitter=color_jitter)))
     return out
 
 
@@ -271,41 +269,16 @@ def evaluate_many(jobs: list[tuple[Path, str, str, int, Path]], device: str = "c
 
 def train_many(jobs: list[tuple], device: str = "cpu", workers: int = 2, threads: int = 0) -> list[Path | Exception]:
     """train_policy for each (datasets, out, steps, budget_s, image_size, color_jitter, seed), `workers` at a time
-    in spawned processes. Small convs scale poorly over threads: on 2 cores two 1-thread trainings make 1.3x the
-    steps of one 2-thread training. The threads are split between the trainings running at that moment (checked
-    every 50 steps), so the last one gets them all. Finished policies are not retrained."""
-    from multiprocessing import get_context
-
+    in spawned processes, each on threads // workers threads. Small convs scale poorly over threads: on 2 cores two
+    1-thread trainings make 1.3x the steps of one 2-thread training. The count is fixed per job because a policy's
+    weights depend on it (1 and 2 threads give different weights, each repeatable): the pool used to hand a
+    training both threads while it ran alone, so a policy's weights hung on its place in the pool (policy_s52's
+    serve_on_plate Default). Finished policies are not retrained."""
     workers, total = n_workers(workers, len(jobs)), threads or os.cpu_count() or 1
-    args = [(*j[:5], device, *j[5:], total) for j in jobs]
-    # OpenMP's default spin, not passive waits (nerfaug.workers: alone, spinning is faster): one thread each never
-    # waits, and the last training runs alone on two threads (three 300-step policies two at once: the third
-    # 1.3-1.4x faster than on one thread)
-    return run_many(_train_job, args, workers, _share_threads, (get_context("spawn").Value("i", 0),), passive=False)
-
-
-_RUNNING = None  # in a train_many process: how many of its trainings run now (a shared counter)
-
-
-def _share_threads(running) -> None:
-    global _RUNNING
-    _RUNNING = running
-
-
-def _train_job(datasets, out, steps, budget_s, image_size, device, color_jitter, seed, total) -> Path:
-    if _RUNNING is None:
-        return train_policy(datasets, out, steps, budget_s, image_size, device, color_jitter, total, seed)
-    with _RUNNING.get_lock():
-        _RUNNING.value += 1
-
-    def share() -> int:
-        return max(1, total // max(1, _RUNNING.value))
-
-    try:
-        return train_policy(datasets, out, steps, budget_s, image_size, device, color_jitter, share(), seed, share)
-    finally:
-        with _RUNNING.get_lock():
-            _RUNNING.value -= 1
+    each = max(1, total // workers)
+    args = [(*j[:5], device, j[5], each, j[6]) for j in jobs]
+    # OpenMP's default spin, not passive waits (nerfaug.workers: alone, spinning is faster)
+    return run_many(train_policy, args, workers, passive=False)
 
 
 def run_many(fn, args: list[tuple], workers: int, initializer=None, initargs: tuple = (), passive: bool = True) -> list:

@@ -181,10 +181,8 @@ def fit(model: BCPolicy, cache: FrameCache, cfg: TrainConfig, start_step: int = 
     return optimizer, rng, step
 
 
-def train(cfg: TrainConfig, log: Callable[[str], None] = print,
-          threads_now: Callable[[], int] | None = None) -> Path:
-    """Train (or resume) and write the checkpoint to cfg.output; returns its path. `threads_now`, where given, is
-    asked every 50 steps how many CPU threads to use from then on (trainings sharing the cores)."""
+def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Path:
+    """Train (or resume) and write the checkpoint to cfg.output; returns its path."""
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -221,8 +219,6 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print,
 
     def on_step(step: int, metrics: dict) -> None:
         recent.append(metrics["loss"])
-        if threads_now is not None and step % 50 == 0 and threads_now() != torch.get_num_threads():
-            torch.set_num_threads(threads_now())
         if cfg.log_every and step % cfg.log_every == 0:
             log(f"step {step}/{cfg.steps}  loss {metrics['loss']:.4f}  l1 {metrics['l1_next_action']:.4f}  "
                 f"{(time.monotonic() - t0) / max(1, step - start):.3f} s/step")
