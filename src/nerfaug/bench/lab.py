@@ -281,9 +281,9 @@ def train_many(jobs: list[tuple], device: str = "cpu", workers: int = 2, threads
     return run_many(train_policy, args, workers, passive=False)
 
 
-def run_many(fn, args: list[tuple], workers: int, initializer=None, initargs: tuple = (), passive: bool = True) -> list:
-    """fn(*a) for each a, `workers` at a time in spawned processes (1: in this one, no initializer); each job's
-    result or the exception it raised, in order. `passive`: see nerfaug.workers.spawn_pool."""
+def run_many(fn, args: list[tuple], workers: int, passive: bool = True) -> list:
+    """fn(*a) for each a, `workers` at a time in spawned processes (1: in this one); each job's result or the
+    exception it raised, in order. `passive`: see nerfaug.workers.spawn_pool."""
     from nerfaug.workers import spawn_pool
 
     if workers <= 1:
@@ -294,7 +294,7 @@ def run_many(fn, args: list[tuple], workers: int, initializer=None, initargs: tu
             except Exception as e:  # noqa: BLE001 - the caller reports it per job
                 out.append(e)
         return out
-    with spawn_pool(workers, initializer, initargs, passive) as pool:
+    with spawn_pool(workers, passive=passive) as pool:
         futures = [pool.submit(fn, *a) for a in args]
         return [f.exception() or f.result() for f in futures]
 

@@ -83,16 +83,16 @@ class PolicyBenchConfig:
     """Optimizer steps per policy."""
     task_policy_steps: tuple[str, ...] = ("cook_with_pot:9000", "place_in_chest:3000", "serve_on_plate:10000",
                                           "lift_up_high:3000")
-    """TASK:STEPS overrides of --policy-steps (--policy-budget-s scales with them). With the obs skip, Default
-    policies (two training seeds, 20 trials each): cook_with_pot 2/40 at 3000 steps, 37/40 at 6000 (its demos have
-    ~2.7x lift_up_high's frames), on policy_s45's demos 32/40 at 6000 and 39/40 at 12000, where its NeRF-Aug
-    policies on the butter go from 22/40 to 25/40 (policy_s47_bench.md); on policy_s51's data, two seeds, 9000 gave
-    Default 38/40 on the soup can and NeRF-Aug 32/40 on the butter where 12000 gave NeRF-Aug 30/40 (a quarter of the
-    task's policy time saved; policy_s50_bench.md); serve_on_plate's NeRF-Aug at 7500: 16/20 against 20/20 at 10000,
-    so that stays; place_in_chest 29/40 at 1500, 35/40 at 3000. serve_on_plate's policy learns where the small pear lies only after ~5000 steps (2500: not yet;
-    policy_cook_bench.md), and at 5000 it still closes short of a pear lying at x > 0 (28/40 on policy_s45's
-    demos); at 10000, 40/40 (policy_s46_bench.md). lift_up_high's NeRF-Aug policies on the blue ketchup: 28/40 at
-    1500, 37/40 at 3000 (the same data)."""
+    """TASK:STEPS overrides of --policy-steps (--policy-budget-s scales with them). With the obs skip, Default policies
+    (two training seeds, 20 trials each): cook_with_pot 2/40 at 3000 steps, 37/40 at 6000 (its demos have ~2.7x
+    lift_up_high's frames), on policy_s45's demos 32/40 at 6000 and 39/40 at 12000, where its NeRF-Aug policies on the
+    butter go from 22/40 to 25/40 (policy_s47_bench.md); on policy_s51's data, two seeds, 9000 gave Default 38/40 on the
+    soup can and NeRF-Aug 32/40 on the butter where 12000 gave NeRF-Aug 30/40 (a quarter of the task's policy time
+    saved; policy_s50_bench.md); serve_on_plate's NeRF-Aug at 7500: 16/20 against 20/20 at 10000, so that stays;
+    place_in_chest 29/40 at 1500, 35/40 at 3000. serve_on_plate's policy learns where the small pear lies only after
+    ~5000 steps (2500: not yet; policy_cook_bench.md), and at 5000 it still closes short of a pear lying at x > 0 (28/40
+    on policy_s45's demos); at 10000, 40/40 (policy_s46_bench.md). lift_up_high's NeRF-Aug policies on the blue ketchup:
+    28/40 at 1500, 37/40 at 3000 (the same data)."""
     policy_seeds: int = 1
     """Policies per row, trained with seeds 0..K-1; each cell pools their trials (K x --trials). Raising it
     later reuses the policies and evaluations already made (K times the policy time)."""
