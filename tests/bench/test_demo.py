@@ -21,6 +21,9 @@ def test_quick_demo_end_to_end(tmp_path):
     assert "NeRF-Aug" in html and "strip.png" in html
     timings = json.loads((out / "timings.json").read_text())
     assert "erase original" in timings and "augment (render + composite)" in timings
+    done = s["policy_steps_done"]  # the 30 s cap may stop a 60-step policy short on a slow machine: the report says so
+    assert set(done) == {"Default", "NeRF-Aug"} and all(1 <= n <= 60 for n in done.values()), done
+    assert ("Stopped by the time budget" in (out / "report.md").read_text()) == any(n < 60 for n in done.values())
     # A rerun resumes from the cached stages instead of recomputing them.
     s2 = run_demo(DemoConfig(out=out, quick=True, threads=2))
     assert s2["results"] == s["results"]

@@ -234,6 +234,7 @@ def test_real_tiny_run_report_and_resume(tmp_path):
     for (p,) in t["policies"].values():
         ck = json.loads((Path(p) / "config.json").read_text())
         assert ck["step"] == 7 and ck["spec"]["cameras"] == ["wrist", "static"]
+    assert t["policy_steps_done"] == {"default": 7, "oracle/yellow_book": 7}  # no budget: every step made
     header, rows = t["table1"]
     assert [r[0] for r in rows] == [pr.label("default", cfg), pr.label("oracle", cfg)]
     for (key, obj), row, col in [(("default", "orange_juice"), 0, 1), (("default", "yellow_book"), 0, 2),
@@ -382,6 +383,19 @@ def test_the_time_tables_show_how_many_steps_each_nerf_made():
     (t3,) = [rows for k, (_, rows) in tables.items() if "Table 3" in k]
     (t2,) = [rows for k, (_, rows) in tables.items() if "Table 2" in k]
     assert [r[3] for r in t3] == ["45.1 (440 steps)", "45.1"] and t2[0][3] == "46.0* (512 steps)"
+
+
+def test_the_report_names_the_policies_a_time_budget_stopped_short(tmp_path):
+    assert lab.policy_steps_done(tmp_path) is None  # no checkpoint there
+    t = {"task": "a", "original": "x", "novel": [], "errors": {}, "pictures": {}, "evals": {}, "policy_steps": 3000,
+         "policy_steps_done": {"default": 3000, "colour": 2873, "oracle/y seed1": 1999, "paste2d/y": None}}
+    md, (_, page) = pr._task_parts(t, ("default",), {"default": "Default"})
+    line = "Stopped by the time budget before 3,000 steps: colour at 2,873, oracle/y seed1 at 1,999."
+    assert line in md and line in page
+    t["policy_steps_done"] = {"default": 3000}
+    assert not any("Stopped" in m for m in pr._task_parts(t, ("default",), {"default": "Default"})[0])
+    del t["policy_steps_done"]  # a result saved before the fifty-second stop
+    assert not any("Stopped" in m for m in pr._task_parts(t, ("default",), {"default": "Default"})[0])
 
 
 def test_a_stage_can_correct_whether_it_was_cached(tmp_path):

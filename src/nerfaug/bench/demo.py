@@ -188,7 +188,9 @@ def _write_report(cfg, task, out: Path, clock, results: dict, aug: Path) -> dict
     times = [[k, v["seconds"], lab.stage_flags(v)] for k, v in clock.rows.items()]
     svg = report.bar_chart_svg([task.original, cfg.novel], series, f"{cfg.task}: success rate (95% CI)")
     report.write_atomic(out / "success.svg", svg)
-    how = _method_note(cfg)
+    steps_done = {label: lab.policy_steps_done(out / f"policy_{name}") for name, label in (("default", "Default"),
+                                                                                           ("nerfaug", "NeRF-Aug"))}
+    how = " ".join(filter(None, [_method_note(cfg), lab.short_of(steps_done, cfg.policy_steps)]))
     md = "\n\n".join([f"# nerfaug demo: {cfg.task}", how, report.markdown_table(header, rows),
                       report.markdown_table(["stage", "seconds", ""], times),
                       "![original vs augmented](strip.png)"])
@@ -203,6 +205,7 @@ def _write_report(cfg, task, out: Path, clock, results: dict, aug: Path) -> dict
     report.write_atomic(out / "report.html", page)
     summary = {"task": cfg.task, "original": task.original, "novel": cfg.novel,
                "results": {f"{k[0]}/{k[1]}": v for k, v in results.items()}, "timings": clock.rows,
+               "policy_steps": cfg.policy_steps, "policy_steps_done": steps_done,
                "report": str(out / "report.html"), "created": time.strftime("%Y-%m-%d %H:%M:%S")}
     report.save_json(out / "results.json", summary)
     return summary

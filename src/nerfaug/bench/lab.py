@@ -232,6 +232,26 @@ def policy_state(out: Path) -> tuple[bool, float]:
     return policy_done(out), seconds_trained(out)
 
 
+def policy_steps_done(out: Path) -> int | None:
+    """The optimiser steps a policy checkpoint holds (None: none there); a time budget stops short of the steps
+    asked on a slow machine (the demo's 6,000-step policies at 720 s: ~4,000 on an AVX2-only 2-core CPU)."""
+    from nerfaug.policy import checkpoint as ckpt
+
+    try:
+        return int(ckpt.read_config(out)["step"])
+    except ckpt.CheckpointError:
+        return None
+
+
+def short_of(steps_done: dict[str, int | None], steps: int) -> str:
+    """'' or a sentence naming the policies that stopped before `steps` ({name: steps made})."""
+    short = {k: n for k, n in steps_done.items() if n is not None and n < steps}
+    if not short:
+        return ""
+    return (f"Stopped by the time budget before {steps:,} steps: "
+            + ", ".join(f"{k} at {n:,}" for k, n in short.items()) + ".")
+
+
 def policy_done(out: Path) -> bool:
     """A finished policy: only the final save records `train_seconds` (periodic saves lack it)."""
     cfg = Path(out) / "config.json"

@@ -454,6 +454,8 @@ def _task_result(cfg, p: dict) -> dict:
             "episodes": _n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task.name)),
             "nerf_steps": {o: lab.nerf_steps(cfg.out / "objects" / "models" / o) for o in [task.original, *novel]},
             "policy_steps": cfg.steps_for(task.name)[0],
+            "policy_steps_done": {_label(k, seed): lab.policy_steps_done(path)
+                                  for k, v in p["policies"].items() for seed, path in v},
             "policies": {k: [str(path) for _, path in v] for k, v in p["policies"].items()},
             "evals": p["evals"], "errors": errors, "pictures": {o: pic for o, pic in pictures.items() if pic}}
 

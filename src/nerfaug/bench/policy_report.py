@@ -192,9 +192,12 @@ def _task_parts(t: dict, rows: tuple[str, ...], labels: dict) -> tuple[list[str]
     errs = "".join(f"\n- {k}: `{v}`" for k, v in t["errors"].items())
     md = [f"## {t['task']}: success (the paper's Table 1 layout)", report.markdown_table(h, r)]
     md += [f"Failed stages:{errs}"] * bool(errs)
+    short = lab.short_of(t.get("policy_steps_done", {}), t.get("policy_steps") or 0)  # runs before the 52nd stop: none
+    md += [short] * bool(short)
     md += [f"{o}, rows {' | '.join(p['rows'])}: ![strip]({p['png']})" for o, p in t["pictures"].items()]
     inner = report.html_table(h, r) + _chart(t, rows, labels)
     inner += f"<p>Failed stages: {html.escape(errs)}</p>" if errs else ""
+    inner += f"<p>{html.escape(short)}</p>" if short else ""
     inner += "".join(f"<p>{html.escape(o)}, rows {' | '.join(p['rows'])}:</p><img src='{p['png']}'>"
                      for o, p in t["pictures"].items())
     return md, (f"{t['task']}: success (Table 1 layout)", inner)
