@@ -27,7 +27,9 @@ def test_quick_demo_end_to_end(tmp_path):
     # A rerun resumes from the cached stages instead of recomputing them.
     s2 = run_demo(DemoConfig(out=out, quick=True, threads=2))
     assert s2["results"] == s["results"]
-    assert json.loads((out / "timings.json").read_text())["train Default policy"]["cached"]
+    again = json.loads((out / "timings.json").read_text())
+    assert again["train Default policy"]["cached"]
+    assert again["augment (render + composite)"] == {**timings["augment (render + composite)"], "cached": True}
     # Another --trials evaluates again (the trial count is in each evaluation's file name); the policies stay cached.
     s3 = run_demo(DemoConfig(out=out, quick=True, threads=2, trials=1))
     assert all(r["trials"] == 1 for r in s3["results"].values())

@@ -129,7 +129,8 @@ def run_demo(cfg: DemoConfig) -> dict:
     with clock.stage("erase original", False) as stage:
         stage["done"] = lab.erase(p["demos"], models["original"], p["erase"], static, cfg.quick, cfg.device,
                                   cfg.erase_gripper_mjcf, cfg.refine_one_view)
-    with clock.stage("augment (render + composite)", False):
+    # augment resumes (and checks its inputs) either way; a complete dataset keeps the time of the run that made it
+    with clock.stage("augment (render + composite)", lab.augmented_complete(p["augmented"] / cfg.novel, cfg.episodes)):
         aug = lab.augment(p["demos"], [models["novel"]], p["erase"], p["augmented"], static, cfg.device,
                           redraw_fingers=cfg.redraw_fingers, square_to_pads=cfg.square_to_pads)[0]
     _train_both(cfg, clock, [[p["demos"]], [p["demos"], aug]], [p["policy_default"], p["policy_nerfaug"]])

@@ -213,6 +213,13 @@ def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasp
     return [Path(r["out"]) for r in res]
 
 
+def augmented_complete(path: Path, n: int) -> bool:
+    """An augmented dataset holds all `n` episodes; augment leaves out those without a detected grasp (skipped.json)."""
+    path = Path(path)
+    skipped = json.loads((path / "skipped.json").read_text()) if (path / "skipped.json").is_file() else []
+    return (path / "meta.json").is_file() and len(list(path.glob("episode_*.hdf5"))) + len(skipped) >= n
+
+
 def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, image_size: int, device: str = "cpu",
                  color_jitter: float = 0.0, threads: int = 0, seed: int = 0) -> Path:
     from nerfaug.policy.config import PolicyConfig

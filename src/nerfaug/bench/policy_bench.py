@@ -257,12 +257,6 @@ def _n_episodes(path: Path) -> int:
     return len(list(Path(path).glob("episode_*.hdf5"))) if Path(path).is_dir() else 0
 
 
-def _augmented_complete(path: Path, n: int) -> bool:
-    """The augment stage leaves out episodes without a detected grasp (listed in skipped.json)."""
-    skipped = json.loads((path / "skipped.json").read_text()) if (path / "skipped.json").is_file() else []
-    return (path / "meta.json").is_file() and _n_episodes(path) + len(skipped) >= n
-
-
 def _drop_stale(d: Path, product: str, method: str, novel: str, model: Path) -> None:
     """A dataset under d/product/novel made from another erase cache or model goes, with the `method` policy
     trained on it and that policy's evaluations: they would be resumed as done."""
@@ -291,7 +285,7 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
     if "nerfaug" in cfg.rows:
         aug = d / "augmented" / novel
         _drop_stale(d, "augmented", "nerfaug", novel, models[novel][1])
-        done = _augmented_complete(aug, n)  # complete: kept as made (augment's resume would refuse newer defaults)
+        done = lab.augmented_complete(aug, n)  # complete: kept as made (augment's resume would refuse newer defaults)
         with clock.stage(f"{task.name}: augment {novel}", done):
             out["nerfaug"] = aug if done else _try(errors, f"nerfaug/{novel}", lambda: lab.augment(
                 d / "demos", [models[novel][1]], d / "erase", d / "augmented", static, cfg.device,
