@@ -109,10 +109,6 @@ class AugmentBenchConfig:
 
 
 # ---------------------------------------------------------------------------------------------- stages
-def _n_episodes(path: Path) -> int:
-    return len(list(Path(path).glob("episode_*.hdf5"))) if Path(path).is_dir() else 0
-
-
 def _augment(cfg, task_dir: Path, model: Path, never_grasped: bool) -> dict:
     """Augment with one object (resumes); per-frame timing of the first run that wrote episodes is kept."""
     from nerfaug.augment.config import AugmentConfig
@@ -168,9 +164,9 @@ def _erase(cfg, clock, d: Path, original: Path, static: bool, task_name: str) ->
 def _groundtruth(cfg, task_dir: Path, novel: list[str]) -> Path:
     from nerfaug.sim.groundtruth import GroundTruthConfig, groundtruth
 
-    gt, n = task_dir / "gt", _n_episodes(task_dir / "demos")
-    missing = [o for o in novel if _n_episodes(gt / f"novel_{o}") < n or not _fingers_closed(gt / f"novel_{o}")]
-    if missing or _n_episodes(gt / "no_object") < n:
+    gt, n = task_dir / "gt", lab.n_episodes(task_dir / "demos")
+    missing = [o for o in novel if lab.n_episodes(gt / f"novel_{o}") < n or not _fingers_closed(gt / f"novel_{o}")]
+    if missing or lab.n_episodes(gt / "no_object") < n:
         groundtruth(GroundTruthConfig(task_dir / "demos", gt, tuple(missing or novel[:1]), overwrite=True))
     return gt
 
@@ -344,7 +340,7 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
 
     task, d = get_task(task_name), cfg.out / task_name
     static, novel = task.swap_role == "static", cfg.novel_for(task_name)
-    with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
+    with clock.stage(f"{task_name}: record demos", lab.n_episodes(d / "demos") >= cfg.episodes):
         lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras)
     seconds, steps = (0.0, cfg.nerf_steps) if cfg.nerf_steps else (cfg.nerf_seconds, 2000)
     models = {o: lab.object_model(cfg.out, clock, o, cfg.views, seconds, steps, cfg.device, lab.capture_depth(task_name))
@@ -357,7 +353,7 @@ def _run_task(cfg, clock, task_name: str, crops_cache: dict) -> dict:
     for o in novel:
         cap, mdl = models[o]
         aug = _augment(cfg, d, mdl, static)
-        rate = _render_rate(cfg, d, mdl, DatasetReader(aug["out"]).indices[0]) if _n_episodes(aug["out"]) else float("nan")
+        rate = _render_rate(cfg, d, mdl, DatasetReader(aug["out"]).indices[0]) if lab.n_episodes(aug["out"]) else float("nan")
         if o not in crops_cache:
             crops_cache[o] = capture_crops(read_capture(cap), ObjectModel.load(mdl, device=cfg.device))
         strips = {}

@@ -117,7 +117,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     p = {k: out / k for k in ("demos", "erase", "augmented", "policy_default", "policy_nerfaug")}
     views, size = (40, 128) if cfg.quick else (100, 128)
 
-    with clock.stage("record demos", (p["demos"] / "meta.json").is_file() and _complete(p["demos"], cfg.episodes)):
+    with clock.stage("record demos", (p["demos"] / "meta.json").is_file() and lab.n_episodes(p["demos"]) >= cfg.episodes):
         lab.record_demos(cfg.task, task.original, cfg.episodes, 0, p["demos"])
     models = {}
     for role, obj in (("original", task.original), ("novel", cfg.novel)):
@@ -165,10 +165,6 @@ def _train_both(cfg: DemoConfig, clock, datasets: list[list[Path]], outs: list[P
 def _method_note(cfg: DemoConfig) -> str:
     return (f"{cfg.episodes} demos; NeRF-Aug trained on them plus their augmented copies (mixed), Default on them "
             f"alone; {cfg.trials} trials a cell on seeds >= 1,000,000. " + lab.how_made(dataclasses.asdict(cfg)))
-
-
-def _complete(demos: Path, n: int) -> bool:
-    return len(list(demos.glob("episode_*.hdf5"))) >= n
 
 
 def _write_report(cfg, task, out: Path, clock, results: dict, aug: Path) -> dict:

@@ -213,11 +213,16 @@ def augment(demos: Path, models: list[Path], cache: Path, out: Path, never_grasp
     return [Path(r["out"]) for r in res]
 
 
+def n_episodes(path: Path) -> int:
+    """Episode files written in a dataset folder (0 where there is none)."""
+    return len(list(Path(path).glob("episode_*.hdf5"))) if Path(path).is_dir() else 0
+
+
 def augmented_complete(path: Path, n: int) -> bool:
     """An augmented dataset holds all `n` episodes; augment leaves out those without a detected grasp (skipped.json)."""
     path = Path(path)
     skipped = json.loads((path / "skipped.json").read_text()) if (path / "skipped.json").is_file() else []
-    return (path / "meta.json").is_file() and len(list(path.glob("episode_*.hdf5"))) + len(skipped) >= n
+    return (path / "meta.json").is_file() and n_episodes(path) + len(skipped) >= n
 
 
 def train_policy(datasets: list[Path], out: Path, steps: int, budget_s: float, image_size: int, device: str = "cpu",

@@ -253,10 +253,6 @@ def _per_task(entries: tuple[str, ...], flag: str, parse) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- stages
-def _n_episodes(path: Path) -> int:
-    return len(list(Path(path).glob("episode_*.hdf5"))) if Path(path).is_dir() else 0
-
-
 def _drop_stale(d: Path, product: str, method: str, novel: str, model: Path) -> None:
     """A dataset under d/product/novel made from another erase cache or model goes, with the `method` policy
     trained on it and that policy's evaluations: they would be resumed as done."""
@@ -293,13 +289,13 @@ def _novel_data(cfg, clock, task, d: Path, novel: str, models: dict, errors: dic
     if "paste2d" in cfg.rows:
         paste = d / "paste2d" / novel
         _drop_stale(d, "paste2d", "paste2d", novel, models[novel][1])
-        done = _n_episodes(paste) >= n  # complete: kept as made (its meta names the paths of the run that made it)
+        done = lab.n_episodes(paste) >= n  # complete: kept as made (its meta names the paths of the run that made it)
         with clock.stage(f"{task.name}: paste2d {novel}", done):
             out["paste2d"] = paste if done else _try(errors, f"paste2d/{novel}", lambda: Path(write_baseline_dataset(
                 d / "demos", d / "erase", *models[novel], paste, cfg.device)["out"]))
     if "oracle" in cfg.rows:
         demos = d / "oracle_demos" / novel
-        with clock.stage(f"{task.name}: record oracle {novel}", _n_episodes(demos) >= n):
+        with clock.stage(f"{task.name}: record oracle {novel}", lab.n_episodes(demos) >= n):
             out["oracle"] = _try(errors, f"oracle/{novel}",
                                  lambda: lab.record_demos(task.name, novel, n, cfg.seed, demos,
                                                           cfg.cameras_for(task.name)))
@@ -428,7 +424,7 @@ def _prepare_task(cfg, clock, task_name: str) -> dict:
     from nerfaug.sim.tasks import get_task
 
     task, d, novel, errors = get_task(task_name), cfg.out / task_name, cfg.novel_for(task_name), {}
-    with clock.stage(f"{task_name}: record demos", _n_episodes(d / "demos") >= cfg.episodes):
+    with clock.stage(f"{task_name}: record demos", lab.n_episodes(d / "demos") >= cfg.episodes):
         lab.record_demos(task_name, task.original, cfg.episodes, cfg.seed, d / "demos", cfg.cameras_for(task_name))
     models = {}
     if {"nerfaug", "paste2d"} & set(cfg.rows):  # only these need the NeRFs and the erase cache
@@ -445,7 +441,7 @@ def _task_result(cfg, p: dict) -> dict:
     task, d, novel, errors = p["task"], p["dir"], p["novel"], p["errors"]
     pictures = {o: _try(errors, f"strip {o}", lambda: _strip(cfg, d, o, p["data"][o])) for o in novel}
     return {"task": task.name, "original": task.original, "novel": novel, "static": task.swap_role == "static",
-            "episodes": _n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task.name)),
+            "episodes": lab.n_episodes(d / "demos"), "cameras": list(cfg.cameras_for(task.name)),
             "nerf_steps": {o: lab.nerf_steps(cfg.out / "objects" / "models" / o) for o in [task.original, *novel]},
             "policy_steps": cfg.steps_for(task.name)[0],
             "policy_steps_done": {_label(k, seed): lab.policy_steps_done(path)
@@ -459,7 +455,7 @@ def _strip(cfg, d: Path, novel: str, data: dict) -> dict:
     same fractions of each episode's time. Returns {png: path relative to OUT, rows: row names}."""
     from nerfaug.data.episodes import DatasetReader
 
-    names = ["original"] + [m for m in PER_NOVEL if data.get(m) and _n_episodes(data[m])]
+    names = ["original"] + [m for m in PER_NOVEL if data.get(m) and lab.n_episodes(data[m])]
     readers = [DatasetReader(d / "demos")] + [DatasetReader(data[m]) for m in names[1:]]
     cam = readers[0].meta.cameras[0].name
     i = readers[1].indices[0] if len(readers) > 1 else readers[0].indices[0]  # augment may have left some out
