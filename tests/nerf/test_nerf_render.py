@@ -154,3 +154,22 @@ def test_a_per_cell_grid_is_read_at_the_cell_a_point_falls_in_and_zero_outside()
     values = torch.arange(24, dtype=torch.float32).reshape(2, 3, 4)
     x = torch.tensor([[0.1, 0.1, 0.1], [0.7, 1.2, 1.9], [0.9, 1.4, 1.99], [-0.1, 0.2, 0.2], [0.2, 0.2, 2.1]])
     assert occ.lookup(values, x).tolist() == [0.0, values[1, 2, 3].item(), values[1, 2, 3].item(), 0.0, 0.0]
+
+
+def test_occupancy_query_matches_a_per_point_reference_inside_outside_and_on_the_faces():
+    from nerfaug.nerf.occupancy import OccupancyGrid
+
+    g = torch.Generator().manual_seed(3)
+    occ = OccupancyGrid(torch.tensor([-0.1, 0.0, 0.2]), 0.05, (3, 4, 5))
+    occ.occ.copy_(torch.rand(3, 4, 5, generator=g) > 0.5)
+    lo, hi = occ.box_min - 0.05, occ.box_max + 0.05  # the grid's box and a margin around it
+    x = lo + torch.rand(2000, 3, generator=g) * (hi - lo)
+    faces = torch.stack([occ.box_min, occ.box_max, occ.box_max - 1e-6, occ.box_min - 1e-6])
+    x = torch.cat([x, faces])
+    cells = torch.floor((x - occ.box_min) / occ.cell).long()
+    ref = []
+    for c in cells.tolist():
+        inside = all(0 <= c[k] < occ.dims[k] for k in range(3))
+        ref.append(bool(occ.occ[c[0], c[1], c[2]]) if inside else False)
+    assert occ.query(x).tolist() == ref
+    assert 100 < sum(ref) < 1000 and ref[-4:] == [bool(occ.occ[0, 0, 0]), False, bool(occ.occ[2, 3, 4]), False]

@@ -102,16 +102,16 @@ class TriPlaneField(nn.Module):
         return self.mlp[0](self.features(xn))
 
     def _hidden(self, xn: torch.Tensor) -> torch.Tensor:
-        """Hidden-layer pre-activation, transposed [hidden, N]: the first linear layer is applied level by level
-        to the [3C, N] plane samples as they come out of grid_sample (no permute, no concatenation copy)."""
-        g = torch.stack([xn[:, [0, 1]], xn[:, [0, 2]], xn[:, [1, 2]]], dim=0)[:, None]  # [3, 1, N, 2]
+        """Hidden-layer pre-activation, transposed [hidden, N]: the [3C, N] plane samples of every level, as they
+        come out of grid_sample (no permute), stacked into one [3CL, N] operand of a single matrix product (four
+        products with K = 3C = 12 ran at a third of the speed on a 2-core CPU)."""
+        n = xn.shape[0]
+        g = xn[:, [0, 1, 0, 2, 1, 2]].view(n, 3, 2).transpose(0, 1)[:, None]  # [3, 1, N, 2]: (x,y), (x,z), (y,z)
+        f = torch.cat([F.grid_sample(p, g, mode="bilinear", padding_mode="border", align_corners=False).view(-1, n)
+                       for p in self.planes])
         lin = self.mlp[0]
-        k = 3 * self.spec.channels
-        h = lin.bias[:, None].expand(-1, xn.shape[0])
-        for i, (w, p) in enumerate(zip(self.level_weights, self.planes)):
-            f = F.grid_sample(p, g, mode="bilinear", padding_mode="border", align_corners=False)  # [3, C, 1, N]
-            h = torch.addmm(h, lin.weight[:, i * k:(i + 1) * k] * w, f.reshape(k, -1))
-        return h
+        w = lin.weight * self.level_weights.repeat_interleave(3 * self.spec.channels)
+        return torch.addmm(lin.bias[:, None], w, f)
 
     def forward(self, x: torch.Tensor, dirs: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """x [N, 3] object frame (metres), dirs [N, 3] unit view directions (used when sh_degree > 0).

@@ -53,24 +53,29 @@ class OccupancyGrid(nn.Module):
                 for i, n in enumerate(self.dims)]
         return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1)
 
-    def _linear(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        g = (x - self.box_min) * (1.0 / self.cell)
+    def _padded_linear(self, x: torch.Tensor) -> torch.Tensor:
+        """Flat indices [...] of points x [..., 3] into the grid padded by one cell on every side (`_padded`): a
+        point outside the grid clamps to the padding, so no separate inside test is needed."""
         X, Y, Z = self.dims
-        hi = torch.tensor([X, Y, Z], dtype=g.dtype, device=g.device)
-        inside = ((g >= 0) & (g < hi)).all(dim=-1)
-        g = torch.minimum(g.clamp_min(0), hi - 1).floor_()
-        lin = (g[..., 0] * Y + g[..., 1]) * Z + g[..., 2]  # exact in float32 below 2^24 cells
-        return lin.long(), inside
+        hi = torch.tensor([X + 1, Y + 1, Z + 1], dtype=x.dtype, device=x.device)
+        g = torch.minimum(((x - self.box_min) * (1.0 / self.cell) + 1.0).clamp_(min=0.0), hi).floor_()
+        return ((g[..., 0] * (Y + 2) + g[..., 1]) * (Z + 2) + g[..., 2]).long()  # exact in float32 below 2^24 cells
+
+    def _padded(self, values: torch.Tensor) -> torch.Tensor:
+        """values [X, Y, Z] in a zero (False) border of one cell, flat. Made per call (a quarter-million cells
+        copied in well under a millisecond): the grid changes in place while training."""
+        X, Y, Z = self.dims
+        out = torch.zeros((X + 2, Y + 2, Z + 2), dtype=values.dtype, device=values.device)
+        out[1:-1, 1:-1, 1:-1] = values
+        return out.view(-1)
 
     def query(self, x: torch.Tensor) -> torch.Tensor:
         """x [..., 3] -> occupied [...] (False outside the grid)."""
-        lin, inside = self._linear(x)
-        return self.occ.reshape(-1)[lin] & inside
+        return self._padded(self.occ)[self._padded_linear(x)]
 
     def lookup(self, values: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         """A per-cell grid `values` [X, Y, Z] read at points x [..., 3] (nearest cell) -> [...] (0 outside)."""
-        lin, inside = self._linear(x)
-        return torch.where(inside, values.reshape(-1)[lin], torch.zeros((), dtype=values.dtype, device=values.device))
+        return self._padded(values)[self._padded_linear(x)]
 
     def set_prior(self, prior: torch.Tensor) -> None:
         """Cells outside `prior` (e.g. a visual hull) stay empty for good."""

@@ -23,7 +23,7 @@ def _eval_masked(field, pts: torch.Tensor, dirs: torch.Tensor, keep: torch.Tenso
     sig = torch.zeros(keep.shape, dtype=pts.dtype, device=pts.device)
     rgb = torch.zeros(keep.shape + (3,), dtype=pts.dtype, device=pts.device)
     if bool(keep.any()):
-        d = dirs[:, None, :].expand(pts.shape)[keep]
+        d = dirs[:, None, :].expand(pts.shape)[keep] if field.spec.sh_degree else None  # colour without view
         s, c = field(pts[keep], d)
         sig = sig.masked_scatter(keep, s)
         rgb = rgb.masked_scatter(keep[..., None].expand(rgb.shape), c)
