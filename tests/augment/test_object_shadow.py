@@ -105,3 +105,22 @@ def test_a_camera_sees_the_shadow_where_the_plane_is_shaded_and_the_gripper_s_sh
     full = OS.cast_on_plane(_box_model(), torch.eye(4, dtype=torch.float64)[None], K_inv, T_wc, 128, 128, 0.0, sun,
                             stride=1)[0]
     assert math.isclose(float(full.sum()), (2 * A + H) * 2 * A / (0.5 / 256) ** 2, rel_tol=0.05)
+
+
+def test_frames_at_a_repeated_pose_get_the_shadow_each_gets_alone_and_their_own_gripper_s_shadow():
+    intr, T_wc, K_inv = _top_down()
+    sun = ((1.0, 0.0, -1.0), True)
+    T_wo = torch.eye(4, dtype=torch.float64).repeat(4, 1, 1)
+    T_wo[2, 0, 3] = 0.03  # the third frame moved; the others share one pose
+    T_wcs = T_wc.to(torch.float64).expand(4, 4, 4) if T_wc.dim() == 3 else T_wc.to(torch.float64)[None].expand(4, 4, 4)
+    # a gripper box above the whole scene in the second frame only (far away in the others)
+    centre = torch.tensor([[[0.0, 0.0, 0.2]], [[0.0, 0.0, 0.2]], [[5.0, 5.0, 5.0]], [[5.0, 5.0, 5.0]]])
+    centre[0, 0] = torch.tensor([5.0, 5.0, 5.0])
+    grip = (centre, torch.eye(3).expand(4, 1, 3, 3), torch.tensor([[0.3, 0.3, 0.01]]))
+    batch = OS.cast_on_plane(_box_model(), T_wo, K_inv, T_wcs, 128, 128, 0.0, sun, grip)
+    for b in range(4):
+        alone = OS.cast_on_plane(_box_model(), T_wo[b:b + 1], K_inv, T_wcs[b:b + 1], 128, 128, 0.0, sun,
+                                 tuple(x[b:b + 1] if i < 2 else x for i, x in enumerate(grip)))
+        assert torch.equal(batch[b], alone[0])
+    assert float(batch[1].max()) == 0.0 and float(batch[0].sum()) > 100 and torch.equal(batch[0], batch[3])
+    assert not torch.equal(batch[0], batch[2])

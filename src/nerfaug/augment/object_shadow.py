@@ -100,11 +100,16 @@ def cast_on_plane(model, T_world_obj: torch.Tensor, K_inv: torch.Tensor, T_world
     src = torch.as_tensor(light[0], dtype=dt, device=p.device)
     boxes = None if gripper_boxes is None else [torch.as_tensor(x, dtype=dt, device=p.device) for x in gripper_boxes]
     out = torch.zeros(p.shape[:3], dtype=torch.float32, device=p.device)
+    seen: dict = {}  # (object pose, camera pose) -> the object's opacity: a resting object in a still camera
+    poses = torch.cat([T_world_obj.to(dt), T_world_cam.to(dt)], -1).reshape(len(T_ow), -1).cpu().numpy()
     for b in range(p.shape[0]):
         idx = torch.nonzero(valid[b].reshape(-1)).squeeze(-1)
         P_world = p[b].reshape(-1, 3)[idx]
-        L = T_ow[b, :3, :3] @ src if light[1] else T_ow[b, :3, :3] @ src + T_ow[b, :3, 3]
-        a = opacity_towards(P_world @ T_ow[b, :3, :3].T + T_ow[b, :3, 3], L, light[1], model.occ, density)
+        key = poses[b].tobytes()
+        if key not in seen:
+            L = T_ow[b, :3, :3] @ src if light[1] else T_ow[b, :3, :3] @ src + T_ow[b, :3, 3]
+            seen[key] = opacity_towards(P_world @ T_ow[b, :3, :3].T + T_ow[b, :3, 3], L, light[1], model.occ, density)
+        a = seen[key].clone()
         j = torch.nonzero(a > 0.01).squeeze(-1)
         if boxes is not None and j.numel():
             a[j] = torch.where(segment_blocked(P_world[j], src, light[1], boxes[0][b], boxes[1][b], boxes[2]), 0.0, a[j])
