@@ -165,6 +165,7 @@ def augment_object(cfg: AugmentConfig, model_path: str, progress=None) -> dict:
             progress and progress.advance(task)
     else:
         threads = cfg.torch_threads or max(1, (os.cpu_count() or 1) // workers)
+        todo.sort(key=lambda i: -reader.length(i))  # longest first: the last to finish is a short one
         with spawn_pool(workers, _init_worker, (cfg, model_path, threads)) as pool:
             futs = [pool.submit(augment_one, i, str(out_root), meta, opts, cfg, name) for i in todo]
             for f in as_completed(futs):
