@@ -104,7 +104,7 @@ class TriPlaneField(nn.Module):
     def _hidden(self, xn: torch.Tensor) -> torch.Tensor:
         """Hidden-layer pre-activation, transposed [hidden, N]: the [3C, N] plane samples of every level, as they
         come out of grid_sample (no permute), stacked into one [3CL, N] operand of a single matrix product (four
-        products with K = 3C = 12 ran at a third of the speed on a 2-core CPU)."""
+        products with K = 3C = 12 took ~1.5x as long as one product plus the concatenation, on the AVX2 CPU)."""
         n = xn.shape[0]
         g = xn[:, [0, 1, 0, 2, 1, 2]].view(n, 3, 2).transpose(0, 1)[:, None]  # [3, 1, N, 2]: (x,y), (x,z), (y,z)
         f = torch.cat([F.grid_sample(p, g, mode="bilinear", padding_mode="border", align_corners=False).view(-1, n)
