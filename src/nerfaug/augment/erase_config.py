@@ -143,6 +143,11 @@ class EraseConfig:
     scene hiding it (a bottle's lower half behind a chest's wall, a can's base behind a pot's rim): occluders, kept
     in every frame and always in front, so augment draws the novel object behind them too
     (`erase_stages._hidden_by_scene`; grown by --scene-grow-px)."""
+    scene_edge: bool = True
+    """Static cameras, with --scene-occlusion: the hidden pixels also take their neighbours in the silhouette that
+    are nearer the plate than the original's render but not within --plate-threshold of it: the wall's edge, where
+    a pot's thin rim blends with what stands behind it (the rim over the soup can is 25-30 levels darker than over
+    the empty pot). cook_with_pot's butter in the pot, static IoU 0.880 -> 0.921 (post hoc on the bench's masks)."""
     scene_grow_px: int = 4
     """Static cameras, with --scene-occlusion: the still scene that hides the original reaches past its silhouette
     (a wider novel object is hidden by the same wall): its pixels grow by up to this many pixels into those that

@@ -25,7 +25,7 @@ from nerfaug.inpaint.plate import estimate_plate
 from nerfaug.inpaint.train import RayGroup, RaySet, train_background, unit_rays_cam
 from nerfaug.segment.fingers import finger_layers
 from nerfaug.segment.gripper import GripperModel, estimate_gripper_model, robot_masks
-from nerfaug.segment.object_masks import masks_from_model, shows_plate
+from nerfaug.segment.object_masks import masks_from_model, nearer_plate, plate_error, shows_plate
 from nerfaug.segment.pose_refine import refine_trajectory
 from nerfaug.segment.prompt import roi_boxes, segment_prompt, track
 from nerfaug.segment.refine import _disk, feather
@@ -412,15 +412,21 @@ def _hidden_by_scene(cam, frames, stage: dict, occluders: dict, cfg):
     object). Hidden: those of them inside the original's silhouette (eroded a pixel: its rim is pose error as often
     as occlusion): the still scene stands in front of the object there (a chest's wall, a pot's rim) and hides a
     novel object put in its place too, so they are stored as always in front. The original's depth is only a bound
-    on the wall's (it is nearer), and a wider can's front came out before it, drawn over the chest's wall."""
+    on the wall's (it is nearer), and a wider can's front came out before it, drawn over the chest's wall. With
+    --scene-edge the hidden pixels take their neighbours in the silhouette that are nearer the plate than the
+    render but not within --plate-threshold of it."""
     shape = frames.shape[:3]
     if not (cfg.scene_occlusion and cam.mount == "static" and "depth" in stage):
         return np.zeros(shape, bool), np.zeros(shape, bool)
     obj_z = stage["depth"][cam.name].astype(np.float32)
     plate, valid = occluders[cam.name]
-    seen = shows_plate(frames, stage["render_err"][cam.name], plate, valid, cfg.plate_threshold)
+    render_err = stage["render_err"][cam.name]
+    seen = shows_plate(frames, render_err, plate, valid, cfg.plate_threshold)
     k3 = np.ones((3, 3), np.uint8)
     hid = seen & np.stack([cv2.erode((z > 0).astype(np.uint8), k3) > 0 for z in obj_z]).reshape(shape)
+    if cfg.scene_edge:  # the wall's edge: a thin rim's pixel blends it with what is behind, so it is no plate
+        edge = nearer_plate(plate_error(frames, plate), render_err, valid) & ~seen & (obj_z > 0)
+        hid |= np.stack([cv2.dilate(h.astype(np.uint8), k3) > 0 for h in hid]) & edge
     return seen, hid
 
 

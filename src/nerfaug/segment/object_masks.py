@@ -159,15 +159,25 @@ def in_front(occ: np.ndarray, occ_depth: np.ndarray, alpha: np.ndarray, depth: n
     return (occ > 0) & ((occ_depth <= 0) | (alpha < 0.5) | ~(depth > 0) | (occ_depth < depth - margin_m))
 
 
+def plate_error(frames: np.ndarray, plate: np.ndarray) -> np.ndarray:
+    """The frame's largest channel difference from a static camera's plate -> int16 [T, H, W]."""
+    return np.abs(frames.astype(np.int16) - plate[None].astype(np.int16)).max(-1)
+
+
+def nearer_plate(plate_err: np.ndarray, render_err: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Where the frame is clearly nearer the plate than the object's render -> bool [T, H, W]: the plate valid and
+    render_err above twice plate_err plus 8 %, so that an object coloured like what is behind it stays object."""
+    return valid[None] & (render_err.astype(np.int16) > 2 * plate_err + 20)
+
+
 def shows_plate(frames: np.ndarray, render_err: np.ndarray, plate: np.ndarray, valid: np.ndarray,
                 threshold: float) -> np.ndarray:
     """Where a static camera sees its background plate rather than the object's render -> bool [T, H, W]: the
-    plate valid, the frame within threshold (of 1.0, every channel) of it and clearly nearer it than the render's
-    colour (render_err, the frame's largest channel difference from the render, 255 off the silhouette: above twice
-    the plate's difference plus 8 %, so that an object coloured like what is behind it stays object).
+    frame within threshold (of 1.0, every channel) of the plate and `nearer_plate` (render_err: the frame's largest
+    channel difference from the render, 255 off the silhouette).
     frames uint8 [T, H, W, 3], render_err uint8 [T, H, W], plate uint8 [H, W, 3], valid bool [H, W]."""
-    plate_err = np.abs(frames.astype(np.int16) - plate[None].astype(np.int16)).max(-1)
-    return valid[None] & (plate_err <= threshold * 255) & (render_err.astype(np.int16) > 2 * plate_err + 20)
+    plate_err = plate_error(frames, plate)
+    return (plate_err <= threshold * 255) & nearer_plate(plate_err, render_err, valid)
 
 
 class ModelMasks(NamedTuple):
