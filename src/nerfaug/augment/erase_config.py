@@ -147,7 +147,7 @@ class EraseConfig:
     """Static cameras, with --scene-occlusion: the hidden pixels also take their neighbours in the silhouette that
     are nearer the plate than the original's render but not within --plate-threshold of it: the wall's edge, where
     a pot's thin rim blends with what stands behind it (the rim over the soup can is 25-30 levels darker than over
-    the empty pot). cook_with_pot's butter in the pot, static IoU 0.880 -> 0.921 (post hoc on the bench's masks)."""
+    the empty pot). cook_with_pot's butter in the pot, static IoU 0.880 -> 0.919 (`docs/benchmarks/augment_bench.md`)."""
     scene_grow_px: int = 4
     """Static cameras, with --scene-occlusion: the still scene that hides the original reaches past its silhouette
     (a wider novel object is hidden by the same wall): its pixels grow by up to this many pixels into those that
