@@ -122,6 +122,18 @@ def test_splatted_first_hit_is_a_lower_bound_and_covers_every_hit():
     assert bool((z0[hit.any(1)] <= z_first[hit.any(1)] + 1e-4).all())
 
 
+@pytest.mark.parametrize("k", [1, 2, 3, 7, 16, 31])
+def test_the_window_min_is_max_pool_s_min(k):
+    from nerfaug.nerf.raymarch import _window_min
+
+    z = torch.rand(2, 40, 37, generator=torch.Generator().manual_seed(k))
+    z[z > 0.3] = math.inf  # the splat's empty pixels
+    want = -torch.nn.functional.max_pool2d(-z[:, None], k, stride=1)[:, 0]  # the slow reference: k^2 a pixel
+    got = _window_min(_window_min(z, k, 1), k, 2)
+    assert got.shape == (2, 41 - k, 38 - k)
+    assert torch.equal(got, want)
+
+
 def test_distortion_loss_matches_the_double_sum():
     from nerfaug.nerf.render import distortion_loss
 

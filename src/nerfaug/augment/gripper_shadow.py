@@ -16,6 +16,8 @@ World +z is up (the support plane's normal), as everywhere in nerfaug.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 import torch
@@ -73,8 +75,9 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, r
     turned from the light (normal n, unit vector l to the light) had a smaller share: with brightness
     ambient + direct * max(0, n.l), the factor is 1 / (1 + r max(0, n.l)), r = (1 / darkness - 1) / l_z, so the top
     of an object darkens as the table does and a side face far less. Normals from the depth map (`_normals`);
-    pixels without one take `darkness`. rays: [H * W, 3] as `surface_points`; light: (position or direction [3],
-    directional bool); boxes: (centre [B, G, 3], R [B, G, 3, 3], half [G, 3])."""
+    pixels without one take `darkness`. rays: [H * W, 3] as `surface_points` (computed here for the drawn pixels
+    only); light: (position or direction [3], directional bool); boxes: (centre [B, G, 3], R [B, G, 3, 3],
+    half [G, 3])."""
     out = torch.ones_like(depth)
     drawn = (alpha > 0) & (depth > 0)
     if darkness >= 1.0 or not bool(drawn.any()):
@@ -83,17 +86,18 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, r
     dt, dev = depth.dtype, depth.device
     src = torch.as_tensor(light[0], dtype=dt, device=dev)
     c, R, h = (torch.as_tensor(x, dtype=dt, device=dev) for x in boxes)
-    P_all = surface_points(rays, depth.reshape(B, -1), T_world_cam)
+    rays, T = rays.to(dt), T_world_cam.to(dt)
     for b in range(B):  # per frame (its own gripper pose): the shadow test on its drawn pixels only
         idx = torch.nonzero(drawn[b].reshape(-1)).squeeze(-1)
         if not idx.numel():
             continue
-        P = P_all[b, idx]
+        world = functools.partial(_world_at, rays, depth[b].reshape(-1), T[b])
+        P = world(idx)
         shaded = segment_blocked(P, src, light[1], c[b], R[b], h)
         hit = idx[shaded]
         if not hit.numel():
             continue
-        n, ok = _normals(P_all[b], hit, depth[b], W, H, T_world_cam[b, :3, 3].to(dt))
+        n, ok = _normals(world, hit, depth[b], W, H, T[b, :3, 3])
         to_light = -src / src.norm() if light[1] else src - P[shaded]
         to_light = to_light / to_light.norm(dim=-1, keepdim=True)
         r = (1.0 / darkness - 1.0) / to_light[..., 2].clamp_min(0.1)
@@ -102,12 +106,17 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, r
     return out
 
 
-def _normals(P: torch.Tensor, i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_pos: torch.Tensor,
+def _world_at(rays: torch.Tensor, z: torch.Tensor, T_world_cam: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
+    """`surface_points` of one frame at flat pixel indices j -> [len(j), 3]."""
+    return (rays[j] * z[j, None]) @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
+
+
+def _normals(world, i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_pos: torch.Tensor,
              step: int = 2, max_jump: float = 0.1):
-    """Unit normals [N, 3] at flat pixel indices i [N] of one depth map [H, W] whose world points are P [H * W, 3],
-    facing the camera at cam_pos [3]. Central differences over `step` pixels (smooths the NeRF's depth noise;
-    one-sided at the image border); valid [N] where all four neighbours are drawn and their depths lie within
-    `max_jump` of each other, relative (not across a silhouette or a step)."""
+    """Unit normals [N, 3] at flat pixel indices i [N] of one depth map [H, W] whose world points at flat indices j
+    are world(j) [len(j), 3], facing the camera at cam_pos [3]. Central differences over `step` pixels (smooths
+    the NeRF's depth noise; one-sided at the image border); valid [N] where all four neighbours are drawn and their
+    depths lie within `max_jump` of each other, relative (not across a silhouette or a step)."""
     y, x = i // W, i % W
     nb = [y * W + (x + step).clamp(max=W - 1), y * W + (x - step).clamp(min=0),
           (y + step).clamp(max=H - 1) * W + x, (y - step).clamp(min=0) * W + x]
@@ -115,11 +124,12 @@ def _normals(P: torch.Tensor, i: torch.Tensor, depth: torch.Tensor, W: int, H: i
     zs = [z[j] for j in nb]
     zi = z[i]
     ok = (torch.stack(zs).amin(0) > 0) & ((zs[0] - zs[1]).abs() < max_jump * zi) & ((zs[2] - zs[3]).abs() < max_jump * zi)
-    n = torch.linalg.cross(P[nb[0]] - P[nb[1]], P[nb[2]] - P[nb[3]], dim=-1)
+    Q = world(torch.cat(nb + [i])).view(5, -1, 3)  # the four neighbours and the pixel, in one product
+    n = torch.linalg.cross(Q[0] - Q[1], Q[2] - Q[3], dim=-1)
     length = n.norm(dim=-1, keepdim=True)
     ok &= length[:, 0] > 1e-12
     n = n / length.clamp_min(1e-12)
-    n = torch.where(((cam_pos - P[i]) * n).sum(-1, keepdim=True) < 0, -n, n)
+    n = torch.where(((cam_pos - Q[4]) * n).sum(-1, keepdim=True) < 0, -n, n)
     return n, ok
 
 
