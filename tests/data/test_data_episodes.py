@@ -73,6 +73,7 @@ def test_layout_is_robomimic_like(dataset):
         assert g.attrs["num_samples"] == 5 and "seed" in g.attrs and "success" in g.attrs
         img = g["obs/wrist_image"]
         assert img.dtype == np.uint8 and img.chunks == (1, 12, 20, 3) and img.compression == "gzip"
+        assert img.compression_opts == 1  # the fast level (episode_file.GZIP_LEVEL)
         assert set(g["obs"]) == {"wrist_image", "front_image", "T_world_gripper", "gripper_opening"}
         assert set(g["extras"]) == {"contact", "obj_mask"} and "T_world_obj0" in g and "actions" in g
     meta = json.loads((root / "meta.json").read_text())

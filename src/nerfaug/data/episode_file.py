@@ -36,10 +36,15 @@ def image_key(cam: str) -> str:
     return f"obs/{cam}_image"
 
 
+GZIP_LEVEL = 1
+"""Level 1: a cook_with_pot episode's 374 frames (128 px) write in 0.26 s, against 0.54 s at level 4, for 6 % more
+bytes (9.0 against 8.5 MB); reading takes the same. The write was a tenth of augment's time an episode."""
+
+
 def _per_frame(x: np.ndarray, always: bool = False) -> dict:
     """Chunk and compress (big) per-step arrays one time step per chunk (fast random frame access)."""
     if x.ndim >= 2 and (always or x.size >= 4096):
-        return {"chunks": (1,) + x.shape[1:], "compression": "gzip", "compression_opts": 4}
+        return {"chunks": (1,) + x.shape[1:], "compression": "gzip", "compression_opts": GZIP_LEVEL}
     return {}
 
 
