@@ -97,7 +97,7 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, r
         hit = idx[shaded]
         if not hit.numel():
             continue
-        n, ok = _normals(world, hit, depth[b], W, H, T[b, :3, 3])
+        n, ok = _normals(world, hit, P[shaded], depth[b], W, H, T[b, :3, 3])
         to_light = -src / src.norm() if light[1] else src - P[shaded]
         to_light = to_light / to_light.norm(dim=-1, keepdim=True)
         r = (1.0 / darkness - 1.0) / to_light[..., 2].clamp_min(0.1)
@@ -108,13 +108,13 @@ def shade(depth: torch.Tensor, alpha: torch.Tensor, T_world_cam: torch.Tensor, r
 
 def _world_at(rays: torch.Tensor, z: torch.Tensor, T_world_cam: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
     """`surface_points` of one frame at flat pixel indices j -> [len(j), 3]."""
-    return (rays[j] * z[j, None]) @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
+    return surface_points(rays[j], z[None, j], T_world_cam[None])[0]
 
 
-def _normals(world, i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_pos: torch.Tensor,
+def _normals(world, i: torch.Tensor, P_i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_pos: torch.Tensor,
              step: int = 2, max_jump: float = 0.1):
-    """Unit normals [N, 3] at flat pixel indices i [N] of one depth map [H, W] whose world points at flat indices j
-    are world(j) [len(j), 3], facing the camera at cam_pos [3]. Central differences over `step` pixels (smooths
+    """Unit normals [N, 3] at flat pixel indices i [N] (world points P_i [N, 3]) of one depth map [H, W] whose world
+    points at flat indices j are world(j) [len(j), 3], facing the camera at cam_pos [3]. Central differences over `step` pixels (smooths
     the NeRF's depth noise; one-sided at the image border); valid [N] where all four neighbours are drawn and their
     depths lie within `max_jump` of each other, relative (not across a silhouette or a step)."""
     y, x = i // W, i % W
@@ -124,12 +124,12 @@ def _normals(world, i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_po
     zs = [z[j] for j in nb]
     zi = z[i]
     ok = (torch.stack(zs).amin(0) > 0) & ((zs[0] - zs[1]).abs() < max_jump * zi) & ((zs[2] - zs[3]).abs() < max_jump * zi)
-    Q = world(torch.cat(nb + [i])).view(5, -1, 3)  # the four neighbours and the pixel, in one product
+    Q = world(torch.cat(nb)).view(4, -1, 3)  # the four neighbours, in one product
     n = torch.linalg.cross(Q[0] - Q[1], Q[2] - Q[3], dim=-1)
     length = n.norm(dim=-1, keepdim=True)
     ok &= length[:, 0] > 1e-12
     n = n / length.clamp_min(1e-12)
-    n = torch.where(((cam_pos - Q[4]) * n).sum(-1, keepdim=True) < 0, -n, n)
+    n = torch.where(((cam_pos - P_i) * n).sum(-1, keepdim=True) < 0, -n, n)
     return n, ok
 
 
