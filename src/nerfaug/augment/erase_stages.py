@@ -128,12 +128,13 @@ def original_light(meta, ep, robot: dict, model, renders: dict, stage: dict, pos
     T_wo = np.asarray(T_world_obj, np.float64)
     T_wg, w = np.asarray(ep.T_world_gripper, np.float64), np.asarray(ep.gripper_opening, np.float64)
     boxes = r.geom_boxes(T_wg, w)
-    share = {}
+    share, dev = {}, model.device  # the shadow is traced through the model's density, on its device
     for c in cams:
         intr = meta.camera(c).intrinsics
-        share[c] = OS.cast_on_plane(model, torch.as_tensor(T_wo), torch.as_tensor(np.linalg.inv(intr.K)),
-                                    torch.as_tensor(poses[c], dtype=torch.float64), intr.height, intr.width,
-                                    meta.support_z, light, boxes).numpy()
+        share[c] = OS.cast_on_plane(model, torch.as_tensor(T_wo, device=dev),
+                                    torch.as_tensor(np.linalg.inv(intr.K), device=dev),
+                                    torch.as_tensor(poses[c], dtype=torch.float64, device=dev), intr.height, intr.width,
+                                    meta.support_z, light, boxes).cpu().numpy()
     # The table samples leave out the original, the gripper and the original's own shadow (lit by neither test).
     exclude = {c: GS.exclusion(stage["mask"][c], stage["robot"].get(c)) | (share[c] > 0.05) for c in cams}
     k = GS.episode_darkness(r, {c: ep.frames[c] for c in cams}, exclude, {c: poses[c] for c in cams},
