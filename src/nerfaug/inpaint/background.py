@@ -64,18 +64,20 @@ class BackgroundModel(nn.Module):
         return torch.sigmoid(c[0, :, 0].T)
 
     def occupied(self, x: torch.Tensor) -> torch.Tensor:
-        """World points [..., 3] -> bool [...]: inside the box and in an occupied grid cell."""
-        u = (x - self.box_min) / (self.box_max - self.box_min)
+        """World points [..., 3] -> bool [...] on x's device: inside the box and in an occupied grid cell (the
+        shadow tests ask with CPU points of a model on the GPU)."""
+        u = (x.to(self.box_min.device) - self.box_min) / (self.box_max - self.box_min)
         inside = ((u >= 0) & (u <= 1)).all(-1)
         idx = (u.clamp(0, 1 - 1e-6) * self.occ_res).long()
-        return inside & self.occ[idx[..., 0], idx[..., 1], idx[..., 2]]
+        return (inside & self.occ[idx[..., 0], idx[..., 1], idx[..., 2]]).to(x.device)
 
     @torch.no_grad()
     def update_occupancy(self, min_alpha_per_cell: float = 0.005, chunk: int = 1 << 17) -> float:
         """Mark cells whose density (at a jittered point) makes a cell-length step at least this opaque; the grid
         is dilated by one cell so surfaces are never cut. Returns the occupied fraction."""
         G = self.occ_res
-        ii = torch.stack(torch.meshgrid(*[torch.arange(G)] * 3, indexing="ij"), -1).reshape(-1, 3).float()
+        ii = torch.stack(torch.meshgrid(*[torch.arange(G, device=self.occ.device)] * 3, indexing="ij"), -1)
+        ii = ii.reshape(-1, 3).float()
         size = self.box_max - self.box_min
         cell = size / G
         x = self.box_min + (ii + torch.rand_like(ii)) * cell
