@@ -114,9 +114,10 @@ def _world_at(rays: torch.Tensor, z: torch.Tensor, T_world_cam: torch.Tensor, j:
 def _normals(world, i: torch.Tensor, P_i: torch.Tensor, depth: torch.Tensor, W: int, H: int, cam_pos: torch.Tensor,
              step: int = 2, max_jump: float = 0.1):
     """Unit normals [N, 3] at flat pixel indices i [N] (world points P_i [N, 3]) of one depth map [H, W] whose world
-    points at flat indices j are world(j) [len(j), 3], facing the camera at cam_pos [3]. Central differences over `step` pixels (smooths
-    the NeRF's depth noise; one-sided at the image border); valid [N] where all four neighbours are drawn and their
-    depths lie within `max_jump` of each other, relative (not across a silhouette or a step)."""
+    points at flat indices j are world(j) [len(j), 3], facing the camera at cam_pos [3]. Central differences over
+    `step` pixels (smooths the NeRF's depth noise; one-sided at the image border); valid [N] where all four
+    neighbours are drawn and their depths lie within `max_jump` of each other, relative (not across a silhouette or
+    a step)."""
     y, x = i // W, i % W
     nb = [y * W + (x + step).clamp(max=W - 1), y * W + (x - step).clamp(min=0),
           (y + step).clamp(max=H - 1) * W + x, (y - step).clamp(min=0) * W + x]

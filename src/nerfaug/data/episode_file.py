@@ -37,8 +37,9 @@ def image_key(cam: str) -> str:
 
 
 GZIP_LEVEL = 1
-"""Level 1: a cook_with_pot episode's 374 frames (128 px) write in 0.26 s, against 0.54 s at level 4, for 6 % more
-bytes (9.0 against 8.5 MB); reading takes the same. The write was a tenth of augment's time an episode."""
+"""Level 1: an augmented cook_with_pot episode (374 frames of 128 px, its masks and extras) writes in 0.34 s, against
+0.51 s at level 4 (medians of 7 interleaved writes), for 6 % more bytes (9.29 against 8.74 MB); reading takes the
+same. The write was about a tenth of augment's time an episode (docs/benchmarks/augment_bench.md)."""
 
 
 def _per_frame(x: np.ndarray, always: bool = False) -> dict:
